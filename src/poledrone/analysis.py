@@ -1,0 +1,91 @@
+"""Numerically robust controllability / observability tests (SPEC §5).
+
+``rank(ctrb(A, B))`` fails on the FS-LQR's augmented pair: the input-filter pole at
+667 rad/s raised to the 24th power swamps double precision (numpy says 4 of 25, the
+thesis's MATLAB said 3).  Here the rank is the dimension of the controllable subspace
+from an orthogonal staircase reduction (Van Dooren; what SLICOT ``ab01nd`` does), and
+the margin is the PBH distance: the smallest ``sigma_min([lambda I - A, B])`` over the
+eigenvalues of A, relative to ``||[A, B]||``.  A margin near 1e-16 means a mode that is
+uncontrollable to rounding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+REL_TOL = 1e-9  # a singular value below REL_TOL * ||[A, B]|| counts as zero
+
+
+@dataclass(frozen=True)
+class RankReport:
+    """Result of a controllability (or, by duality, observability) test.
+
+    Attributes
+    ----------
+    rank : dimension of the controllable (observable) subspace
+    n : state dimension
+    margin : min over eigenvalues of sigma_min([lambda I - A, B]) / ||[A, B]||
+    weakest_mode : the eigenvalue where that minimum is reached
+    """
+
+    rank: int
+    n: int
+    margin: float
+    weakest_mode: complex
+
+    @property
+    def full(self) -> bool:
+        return self.rank == self.n
+
+    def as_dict(self) -> dict:
+        return {"rank": self.rank, "n": self.n, "margin": self.margin,
+                "weakest_mode": [self.weakest_mode.real, self.weakest_mode.imag]}
+
+
+def staircase_rank(A: np.ndarray, B: np.ndarray, *, rel_tol: float = REL_TOL) -> int:
+    """Dimension of the controllable subspace of (A, B) by orthogonal staircase reduction."""
+    scale = max(np.linalg.norm(np.hstack([A, B]), 2), np.finfo(float).tiny)
+    a, b = np.array(A, float), np.array(B, float)
+    reached = 0
+    while a.shape[0] > 0 and b.size:
+        u, s, _ = np.linalg.svd(b, full_matrices=True)
+        r = int(np.sum(s > rel_tol * scale))
+        if r == 0:
+            break
+        reached += r
+        t = u.T @ a @ u
+        b, a = t[r:, :r], t[r:, r:]
+    return reached
+
+
+def pbh_margins(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues of A and the relative sigma_min of [lambda I - A, B] at each."""
+    n = A.shape[0]
+    scale = max(np.linalg.norm(np.hstack([A, B]), 2), np.finfo(float).tiny)
+    lams = np.linalg.eigvals(A)
+    margins = np.array([
+        np.linalg.svd(np.hstack([lam * np.eye(n) - A, B]), compute_uv=False)[-1] / scale for lam in lams
+    ])
+    return lams, margins
+
+
+def controllability(A: np.ndarray, B: np.ndarray) -> RankReport:
+    """Controllability of (A, B): staircase rank and PBH margin."""
+    lams, margins = pbh_margins(A, B)
+    k = int(np.argmin(margins))
+    return RankReport(rank=staircase_rank(A, B), n=A.shape[0], margin=float(margins[k]),
+                      weakest_mode=complex(lams[k]))
+
+
+def observability(A: np.ndarray, C: np.ndarray) -> RankReport:
+    """Observability of (A, C), by duality with (A^T, C^T)."""
+    return controllability(A.T, C.T)
+
+
+def unreachable_unstable_modes(A: np.ndarray, B: np.ndarray, *, rel_tol: float = REL_TOL) -> list[complex]:
+    """Eigenvalues with Re >= 0 that (A, B) cannot move: empty iff (A, B) is stabilizable."""
+    lams, margins = pbh_margins(A, B)
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(lams))))
+    return [complex(lam) for lam, m in zip(lams, margins) if lam.real >= -tol and m <= rel_tol]

@@ -1,0 +1,417 @@
+"""Experiment configuration: the strict pydantic schema every command validates.
+
+A YAML file declares one experiment; every field defaults to the thesis's value
+(SPEC §3, §4), so ``reference: {kind: circle}`` alone is a complete experiment.
+Validation happens once, here; the rest of the library receives the frozen
+:class:`ExperimentConfig` and never a raw mapping.  Loading, line numbers and
+``--set`` overrides live in :mod:`poledrone.loader`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    field_validator,
+    model_validator,
+)
+
+STATE_NAMES: tuple[str, ...] = (
+    "x", "vx", "y", "vy", "z", "vz",
+    "roll", "pitch", "yaw", "wx", "wy", "wz",
+    "a", "va", "b", "vb",
+)
+INPUT_NAMES: tuple[str, ...] = ("thrust", "tau_x", "tau_y", "tau_z")
+
+StateName = Literal[
+    "x", "vx", "y", "vy", "z", "vz",
+    "roll", "pitch", "yaw", "wx", "wy", "wz",
+    "a", "va", "b", "vb",
+]
+InputName = Literal["thrust", "tau_x", "tau_y", "tau_z"]
+
+Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+Positive = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0)]
+NonNegative = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0)]
+
+
+class Strict(BaseModel):
+    """Base model: unknown keys rejected, no coercion, no NaN/inf, frozen."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
+
+
+# --------------------------------------------------------------------------- plant
+class PlantConfig(Strict):
+    """Physical parameters (SPEC §3: AscTec Hummingbird, Mueller & D'Andrea 2014)."""
+
+    mass: Positive = 0.5
+    inertia: tuple[Positive, Positive, Positive] = Field((3.2e-3, 3.2e-3, 5.5e-3), strict=False)
+    pole_length: Positive = 1.0
+    gravity: Positive = 9.81
+
+
+# --------------------------------------------------------------------------- weights
+class ResonatorParams(Strict):
+    gain: Finite
+    omega: NonNegative
+
+
+class IntegratorParams(Strict):
+    gain: Finite
+
+
+class ResonatorIntegratorParams(Strict):
+    gain: Finite
+    omega: NonNegative
+    integral_gain: Finite
+
+
+class TfParams(Strict):
+    """A proper transfer function num(s)/den(s), coefficients highest power first."""
+
+    num: list[Finite] = Field(min_length=1)
+    den: list[Finite] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _proper(self) -> "TfParams":
+        if self.den[0] == 0.0:
+            raise ValueError("den: leading coefficient must be nonzero")
+        num = list(self.num)
+        while len(num) > 1 and num[0] == 0.0:
+            num.pop(0)
+        if len(num) > len(self.den):
+            raise ValueError(
+                f"transfer function must be proper (num degree {len(num) - 1} > den degree {len(self.den) - 1})"
+            )
+        return self
+
+
+class LeadParams(Strict):
+    """(zero_tau s + 1) / (pole_tau s + 1)."""
+
+    zero_tau: NonNegative
+    pole_tau: Positive
+
+
+class ResonatorWeight(Strict):
+    """gain / (s^2 + omega^2)."""
+
+    resonator: ResonatorParams
+
+
+class IntegratorWeight(Strict):
+    """gain / s."""
+
+    integrator: IntegratorParams
+
+
+class ResonatorIntegratorWeight(Strict):
+    """gain / (s^2 + omega^2) + integral_gain / s (the thesis's future-work double filter)."""
+
+    resonator_integrator: ResonatorIntegratorParams
+
+
+class TfWeight(Strict):
+    tf: TfParams
+
+
+class LeadWeight(Strict):
+    lead: LeadParams
+
+
+def _weight_tag(value: Any) -> str | None:
+    """Pick the union member from the single key of a weight mapping."""
+    if isinstance(value, BaseModel):
+        return next(iter(type(value).model_fields))
+    if isinstance(value, dict):
+        if len(value) == 1:
+            return str(next(iter(value)))
+        return "mapping"
+    return "number"
+
+
+StateWeight = Annotated[
+    Union[
+        Annotated[Finite, Tag("number")],
+        Annotated[ResonatorWeight, Tag("resonator")],
+        Annotated[IntegratorWeight, Tag("integrator")],
+        Annotated[ResonatorIntegratorWeight, Tag("resonator_integrator")],
+        Annotated[TfWeight, Tag("tf")],
+    ],
+    Discriminator(
+        _weight_tag,
+        custom_error_type="weight_kind",
+        custom_error_message=(
+            "a state weight is a number or one of {resonator: ...}, {integrator: ...}, "
+            "{resonator_integrator: ...}, {tf: ...}"
+        ),
+    ),
+]
+InputWeight = Annotated[
+    Union[
+        Annotated[Finite, Tag("number")],
+        Annotated[LeadWeight, Tag("lead")],
+        Annotated[TfWeight, Tag("tf")],
+    ],
+    Discriminator(
+        _weight_tag,
+        custom_error_type="weight_kind",
+        custom_error_message="an input weight is a number or one of {lead: ...}, {tf: ...}",
+    ),
+]
+
+# Thesis section 4.6: the FS-LQR weights, cited once here.
+THESIS_STATE_WEIGHTS: dict[str, Any] = {
+    "x": {"resonator": {"gain": 500.0, "omega": 3.0}},
+    "vx": 20.0,
+    "y": {"resonator": {"gain": 500.0, "omega": 3.0}},
+    "vy": 20.0,
+    "z": {"integrator": {"gain": 20.0}},
+    "vz": 20.0,
+    "roll": 70.0, "pitch": 70.0, "yaw": 70.0,
+    "wx": 50.0, "wy": 50.0, "wz": 50.0,
+    "a": 70.0, "va": 70.0, "b": 70.0, "vb": 70.0,
+}
+THESIS_INPUT_WEIGHTS: dict[str, Any] = {
+    name: {"lead": {"zero_tau": 0.03, "pole_tau": 0.0015}} for name in INPUT_NAMES
+}
+# Plain LQR (thesis 5.3 lost its Q): the squares of the FS-LQR's constant weights,
+# positions weighted like their velocities (20^2); R = 2 I as the thesis printed.
+DEFAULT_LQR_Q: dict[str, float] = {
+    name: (20.0 if isinstance(w, dict) else float(w)) ** 2 for name, w in THESIS_STATE_WEIGHTS.items()
+}
+DEFAULT_LQR_R: dict[str, float] = {name: 2.0 for name in INPUT_NAMES}
+
+
+def _merge_defaults(value: Any, defaults: dict[str, Any]) -> Any:
+    """A config may give only the weights it changes: fill in the rest."""
+    if isinstance(value, dict):
+        return {**defaults, **value}
+    return value
+
+
+Feedback = Literal["state", "observer"]
+
+
+class FSLQRConfig(Strict):
+    """Frequency-shaped LQR (thesis 4.5-4.6)."""
+
+    kind: Literal["fslqr"] = "fslqr"
+    state_weights: dict[StateName, StateWeight] = Field(
+        default_factory=lambda: dict(THESIS_STATE_WEIGHTS), validate_default=True
+    )
+    input_weights: dict[InputName, InputWeight] = Field(
+        default_factory=lambda: dict(THESIS_INPUT_WEIGHTS), validate_default=True
+    )
+    feedback: Feedback = "state"
+
+    @field_validator("state_weights", mode="before")
+    @classmethod
+    def _fill_states(cls, value: Any) -> Any:
+        return _merge_defaults(value, THESIS_STATE_WEIGHTS)
+
+    @field_validator("input_weights", mode="before")
+    @classmethod
+    def _fill_inputs(cls, value: Any) -> Any:
+        return _merge_defaults(value, THESIS_INPUT_WEIGHTS)
+
+
+class LQRConfig(Strict):
+    """Plain LQR on the 16-state model with diagonal Q and R."""
+
+    kind: Literal["lqr"]
+    q: dict[StateName, NonNegative] = Field(default_factory=lambda: dict(DEFAULT_LQR_Q), validate_default=True)
+    r: dict[InputName, Positive] = Field(default_factory=lambda: dict(DEFAULT_LQR_R), validate_default=True)
+    feedback: Feedback = "state"
+
+    @field_validator("q", mode="before")
+    @classmethod
+    def _fill_q(cls, value: Any) -> Any:
+        return _merge_defaults(value, DEFAULT_LQR_Q)
+
+    @field_validator("r", mode="before")
+    @classmethod
+    def _fill_r(cls, value: Any) -> Any:
+        return _merge_defaults(value, DEFAULT_LQR_R)
+
+
+def _kind_tag(default: str):
+    def tag(value: Any) -> str:
+        if isinstance(value, dict):
+            return str(value.get("kind", default))
+        return str(getattr(value, "kind", default))
+
+    return tag
+
+
+ControllerConfig = Annotated[
+    Union[Annotated[FSLQRConfig, Tag("fslqr")], Annotated[LQRConfig, Tag("lqr")]],
+    Discriminator(
+        _kind_tag("fslqr"),
+        custom_error_type="kind",
+        custom_error_message="controller.kind must be 'fslqr' or 'lqr'",
+    ),
+]
+
+
+# --------------------------------------------------------------------------- observer
+Pair = Annotated[tuple[Finite, Finite], Field(strict=False)]
+ComplexPole = Pair
+Pole = Union[Finite, ComplexPole]
+
+
+class ObserverConfig(Strict):
+    """Luenberger observer of the pole (thesis 4.3): four poles of A_p + H C_p."""
+
+    poles: list[Pole] = Field(min_length=4, max_length=4)
+    initial_estimate: dict[Literal["a", "va", "b", "vb"], Finite] = Field(default_factory=dict)
+
+    @field_validator("poles")
+    @classmethod
+    def _check_poles(cls, poles: list[Any]) -> list[Any]:
+        values = [complex(p[0], p[1]) if isinstance(p, tuple) else complex(p) for p in poles]
+        for v in values:
+            if v.real >= 0:
+                raise ValueError(f"every observer pole needs a negative real part (got {_fmt_complex(v)})")
+        unmatched = [v for v in values if v.imag != 0]
+        for v in list(unmatched):
+            if v in unmatched:
+                unmatched.remove(v)
+                if v.conjugate() in unmatched:
+                    unmatched.remove(v.conjugate())
+                else:
+                    raise ValueError(f"complex pole {_fmt_complex(v)} has no conjugate partner")
+        return poles
+
+    def pole_values(self) -> tuple[complex, ...]:
+        """The requested poles as complex numbers, in config order."""
+        return tuple(complex(p[0], p[1]) if isinstance(p, tuple) else complex(p) for p in self.poles)
+
+
+def _fmt_complex(v: complex) -> str:
+    return f"{v.real:g}" if v.imag == 0 else f"[{v.real:g}, {v.imag:g}]"
+
+
+# --------------------------------------------------------------------------- reference
+class SetpointReference(Strict):
+    """A constant position reference from t = 0."""
+
+    kind: Literal["setpoint"]
+    position: tuple[Finite, Finite, Finite] = Field((1.0, 1.0, 1.0), strict=False)
+
+
+class CircleReference(Strict):
+    """x = cx + R sin(w t), y = cy + R cos(w t), z = height (thesis 5.2.2)."""
+
+    kind: Literal["circle"]
+    radius: Positive = 0.5
+    omega: NonNegative = 3.0
+    height: Finite = 1.0
+    center: tuple[Finite, Finite] = Field((0.0, 0.0), strict=False)
+
+
+ReferenceConfig = Annotated[
+    Union[Annotated[SetpointReference, Tag("setpoint")], Annotated[CircleReference, Tag("circle")]],
+    Discriminator(
+        _kind_tag(""),
+        custom_error_type="kind",
+        custom_error_message="reference.kind must be 'setpoint' or 'circle'",
+    ),
+]
+
+
+# --------------------------------------------------------------------------- noise
+class NoiseSignal(Strict):
+    """Measurement noise on one signal: ``std`` (held every ``sample_time``, default dt)
+    or ``psd`` with ``sample_time`` (Simulink band-limited white noise: variance psd/sample_time)."""
+
+    std: NonNegative | None = None
+    psd: NonNegative | None = None
+    sample_time: Positive | None = None
+
+    @model_validator(mode="after")
+    def _one_of(self) -> "NoiseSignal":
+        if (self.std is None) == (self.psd is None):
+            raise ValueError("give exactly one of std or psd")
+        if self.psd is not None and self.sample_time is None:
+            raise ValueError("psd needs a sample_time (s)")
+        return self
+
+
+class NoiseConfig(Strict):
+    seed: Annotated[int, Field(ge=0)] = 0
+    signals: dict[StateName, NoiseSignal] = Field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- simulation
+class SimulationConfig(Strict):
+    duration: Positive = 15.0
+    dt: Positive = 1e-3
+    pole_limit_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, lt=90)] = 60.0
+    bounds: dict[StateName, "Pair"] = Field(
+        default_factory=lambda: {"x": (-10.0, 10.0), "y": (-10.0, 10.0), "z": (-10.0, 10.0)}
+    )
+    metrics_from: NonNegative | None = None
+    initial_state: dict[StateName, Finite] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "SimulationConfig":
+        if self.duration < self.dt:
+            raise ValueError(f"duration must be >= dt (got duration={self.duration}, dt={self.dt})")
+        if self.metrics_from is not None and self.metrics_from >= self.duration:
+            raise ValueError(f"metrics_from must be < duration (got {self.metrics_from})")
+        for name, (lo, hi) in self.bounds.items():
+            if not lo < hi:
+                raise ValueError(f"bounds.{name}: lower bound must be < upper bound (got [{lo}, {hi}])")
+        return self
+
+    @property
+    def window_start(self) -> float:
+        """Start of the metrics evaluation window, s (default: the last third)."""
+        return self.duration * 2.0 / 3.0 if self.metrics_from is None else self.metrics_from
+
+    @property
+    def n_steps(self) -> int:
+        """Number of logged steps of length dt."""
+        return int(math.floor(self.duration / self.dt + 1e-9))
+
+
+# --------------------------------------------------------------------------- sweep
+class SweepConfig(Strict):
+    """A grid over config key paths; values are lists or range strings (see poledrone.sweep)."""
+
+    grid: dict[str, Union[list[Any], str]] = Field(default_factory=dict, strict=False)
+    zip: bool = False
+
+
+# --------------------------------------------------------------------------- top level
+class ExperimentConfig(Strict):
+    """One experiment: plant, controller, observer, reference, noise and simulation."""
+
+    name: str = "experiment"
+    plant: PlantConfig = Field(default_factory=PlantConfig)
+    design_plant: PlantConfig | None = None
+    controller: ControllerConfig = Field(default_factory=FSLQRConfig)
+    observer: ObserverConfig | None = None
+    reference: ReferenceConfig = Field(default_factory=lambda: CircleReference(kind="circle"))
+    noise: NoiseConfig = Field(default_factory=NoiseConfig)
+    simulation: SimulationConfig = Field(default_factory=SimulationConfig)
+    sweep: SweepConfig | None = None
+
+    @model_validator(mode="after")
+    def _observer_needed(self) -> "ExperimentConfig":
+        if self.controller.feedback == "observer" and self.observer is None:
+            raise ValueError("controller.feedback: 'observer' needs an observer section")
+        return self
+
+    @property
+    def model_plant(self) -> PlantConfig:
+        """The plant the controller and observer are designed on."""
+        return self.design_plant if self.design_plant is not None else self.plant

@@ -1,0 +1,245 @@
+"""Controller synthesis: FS-LQR (thesis 4.44-4.52), plain LQR, and the pole observer (4.3).
+
+The FS-LQR augments the 16 plant states with the state-filter states z_q and the
+input-filter states z_r (25 states for the thesis's weights) and solves the cross-term
+LQR ``J = int x_a' Q_a x_a + 2 x_a' N_a u + u' R_a u dt`` with ``control.lqr``.
+python-control accepts an indefinite cost silently, so the four assumptions of the thesis
+(R_a > 0, Q_bar >= 0, (A_bar, B_a) stabilizable, (A_bar, Q_bar^1/2) detectable) are
+checked first; a failure raises :class:`DesignError` naming the one that fails.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from .analysis import RankReport, controllability, observability, unreachable_unstable_modes
+from .config import INPUT_NAMES, STATE_NAMES, ExperimentConfig, FSLQRConfig, LQRConfig
+from .plant import LinearModel, linearize
+from .shaping import FilterBank, filter_bank
+
+
+class DesignError(Exception):
+    """A valid config whose controller or observer cannot be designed (exit code 1)."""
+
+
+@dataclass(frozen=True)
+class ObserverDesign:
+    """Luenberger observer of the pole, thesis sign convention: de/dt = (A_p + H C_p) e.
+
+    Attributes
+    ----------
+    A_p : (4, 4), B_p : (4, 2) inputs roll, pitch (rad), C_p : (2, 4) measures a, b
+    H : (4, 2) observer gain
+    requested_poles : (4,) complex, as configured
+    achieved_poles : (4,) complex, eig(A_p + H C_p) sorted like the requested ones
+    observability : of (A_p, C_p)
+    """
+
+    A_p: np.ndarray
+    B_p: np.ndarray
+    C_p: np.ndarray
+    H: np.ndarray
+    requested_poles: np.ndarray
+    achieved_poles: np.ndarray
+    observability: RankReport
+
+
+@dataclass(frozen=True)
+class Design:
+    """A designed controller (and observer) on the design plant's hover linearization.
+
+    Attributes
+    ----------
+    kind : 'fslqr' or 'lqr'
+    linear : the plant's hover linearization (A, B)
+    A_a : (n_a, n_a), B_a : (n_a, 4) — augmented pair (A, B for plain LQR)
+    Q_a, R_a, N_a : the cost, (n_a, n_a), (4, 4), (n_a, 4)
+    K : (4, n_a) gain, du = -K [e; z_q; z_r]
+    closed_loop_poles : (n_a,) complex, eig(A_a - B_a K), slowest first
+    augmented_states : (n_a,) names
+    """
+
+    kind: str
+    linear: LinearModel
+    A_a: np.ndarray
+    B_a: np.ndarray
+    Q_a: np.ndarray
+    R_a: np.ndarray
+    N_a: np.ndarray
+    K: np.ndarray
+    closed_loop_poles: np.ndarray
+    augmented_states: tuple[str, ...]
+    controllability_plant: RankReport
+    controllability_augmented: RankReport
+    bank: FilterBank | None
+    observer: ObserverDesign | None
+
+    @property
+    def controller_states(self) -> tuple[str, ...]:
+        """Names of the controller's own states (filter states), in order."""
+        return self.augmented_states[len(STATE_NAMES):]
+
+    def controller_ss(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The controller as one LTI block from the error e (16,) to du (4,).
+
+        Returns
+        -------
+        Ac : (n_c, n_c), Bc : (n_c, 16), Cc : (4, n_c), Dc : (4, 16)
+            with dc/dt = Ac c + Bc e, du = Cc c + Dc e, c = [z_q; z_r].
+        """
+        n = len(STATE_NAMES)
+        K_x = self.K[:, :n]
+        if self.bank is None:
+            return np.zeros((0, 0)), np.zeros((0, n)), np.zeros((4, 0)), -K_x
+        b = self.bank
+        nq = b.A_q.shape[0]
+        K_q, K_r = self.K[:, n:n + nq], self.K[:, n + nq:]
+        Ac = np.block([[b.A_q, np.zeros((nq, b.A_r.shape[0]))], [-b.B_r @ K_q, b.A_r - b.B_r @ K_r]])
+        Bc = np.vstack([b.B_q, -b.B_r @ K_x])
+        Cc = np.hstack([-K_q, -K_r])
+        return Ac, Bc, Cc, -K_x
+
+
+def sort_slowest_first(poles: np.ndarray) -> np.ndarray:
+    """Sort eigenvalues by real part, closest to the imaginary axis first."""
+    poles = np.asarray(poles, complex)
+    return poles[np.lexsort((poles.imag, -poles.real))]
+
+
+def augment(linear: LinearModel, bank: FilterBank) -> tuple[np.ndarray, ...]:
+    """Augmented system and cost (thesis 4.48-4.52, C_a = I).
+
+    Returns
+    -------
+    A_a, B_a, Q_a, R_a, N_a
+    """
+    A, B = linear.A, linear.B
+    n, m = B.shape
+    nq, nr = bank.A_q.shape[0], bank.A_r.shape[0]
+    A_a = np.block([
+        [A, np.zeros((n, nq)), np.zeros((n, nr))],
+        [bank.B_q, bank.A_q, np.zeros((nq, nr))],
+        [np.zeros((nr, n)), np.zeros((nr, nq)), bank.A_r],
+    ])
+    B_a = np.vstack([B, np.zeros((nq, m)), bank.B_r])
+    # cost = |y_p|^2 + |u_p|^2 with y_p = D_q x + C_q z_q, u_p = C_r z_r + D_r u
+    M_q = np.hstack([bank.D_q, bank.C_q, np.zeros((n, nr))])
+    M_r = np.hstack([np.zeros((m, n + nq)), bank.C_r])
+    Q_a = M_q.T @ M_q + M_r.T @ M_r
+    N_a = M_r.T @ bank.D_r
+    R_a = bank.D_r.T @ bank.D_r
+    return A_a, B_a, Q_a, R_a, N_a
+
+
+def check_lqr_assumptions(A, B, Q, R, N, *, names: tuple[str, ...]) -> None:
+    """Raise DesignError naming the first failed assumption of the cross-term LQR."""
+    r_eigs = np.linalg.eigvalsh(R)
+    if r_eigs.min() <= 1e-12 * max(1.0, r_eigs.max()):
+        bad = [INPUT_NAMES[i] for i in range(R.shape[0]) if R[i, i] <= 1e-12 * max(1.0, r_eigs.max())]
+        raise DesignError(
+            f"R_a is not positive definite (min eigenvalue {r_eigs.min():.3g}): the weight on "
+            f"{', '.join(bad) or 'an input'} has no high-frequency gain"
+        )
+    R_inv = np.linalg.inv(R)
+    Q_bar = Q - N @ R_inv @ N.T
+    Q_bar = 0.5 * (Q_bar + Q_bar.T)
+    q_eigs, q_vecs = np.linalg.eigh(Q_bar)
+    if q_eigs.min() < -1e-9 * max(1.0, np.abs(q_eigs).max()):
+        raise DesignError(f"Q_bar = Q_a - N_a R_a^-1 N_a^T is indefinite (min eigenvalue {q_eigs.min():.3g})")
+    A_bar = A - B @ R_inv @ N.T
+    bad = unreachable_unstable_modes(A_bar, B)
+    if bad:
+        raise DesignError(f"(A_bar, B_a) is not stabilizable: uncontrollable mode(s) {_fmt_modes(bad)}")
+    H = (q_vecs * np.sqrt(np.clip(q_eigs, 0.0, None))) @ q_vecs.T
+    bad = unreachable_unstable_modes(A_bar.T, H.T)
+    if bad:
+        raise DesignError(
+            f"(A_bar, Q_bar^1/2) is not detectable: mode(s) {_fmt_modes(bad)} carry no cost "
+            f"(give a nonzero weight to {_weightless(bad, A_bar, H, names)})"
+        )
+
+
+def _fmt_modes(modes: list[complex]) -> str:
+    return ", ".join(f"{m.real:.4g}{m.imag:+.4g}j" if abs(m.imag) > 1e-12 else f"{m.real:.4g}" for m in modes)
+
+
+def _weightless(modes, A_bar, H, names) -> str:
+    """Name the states that span the undetectable mode(s) (largest eigvec components)."""
+    n = A_bar.shape[0]
+    found = []
+    for lam in modes:
+        M = np.vstack([lam * np.eye(n) - A_bar, H])
+        v = np.linalg.svd(M)[2][-1].conj()
+        found.extend(names[i] for i in np.argsort(-np.abs(v))[:2] if abs(v[i]) > 0.3)
+    return ", ".join(dict.fromkeys(found)) or "the states of that mode"
+
+
+def solve_lqr(A, B, Q, R, N, *, names: tuple[str, ...]) -> np.ndarray:
+    """Check the assumptions, solve the cross-term LQR, and verify the closed loop.
+
+    Returns
+    -------
+    K : (m, n) gain for u = -K x
+    """
+    check_lqr_assumptions(A, B, Q, R, N, names=names)
+    try:
+        K, _, _ = control.lqr(A, B, Q, R, N)
+    except Exception as exc:  # python-control / scipy raise several types
+        raise DesignError(f"the Riccati equation has no stabilizing solution ({' '.join(str(exc).split())})") from None
+    K = np.asarray(K)
+    poles = np.linalg.eigvals(A - B @ K)
+    if not np.all(np.isfinite(K)) or poles.real.max() >= 0:
+        raise DesignError(f"the LQR closed loop is not stable (max Re = {poles.real.max():.3g})")
+    return K
+
+
+def design_observer(linear: LinearModel, poles: tuple[complex, ...]) -> ObserverDesign:
+    """Place eig(A_p + H C_p) at ``poles``: H = place(A_p^T, -C_p^T, P)^T (thesis 2.3.2)."""
+    A_p, B_p, C_p = linear.pole_model()
+    obs = observability(A_p, C_p)
+    if not obs.full:
+        raise DesignError(f"(A_p, C_p) is not observable: rank {obs.rank} of {obs.n}")
+    requested = np.array(poles, complex)
+    try:
+        H = np.asarray(control.place(A_p.T, -C_p.T, requested)).T
+    except Exception as exc:
+        raise DesignError(f"observer pole placement failed ({' '.join(str(exc).split())})") from None
+    achieved = np.linalg.eigvals(A_p + H @ C_p)
+    order = [int(np.argmin(np.abs(achieved - p))) for p in requested]
+    if len(set(order)) == len(order):
+        achieved = achieved[order]
+    return ObserverDesign(A_p=A_p, B_p=B_p, C_p=C_p, H=H, requested_poles=requested,
+                          achieved_poles=achieved, observability=obs)
+
+
+def design(config: ExperimentConfig) -> Design:
+    """Design the configured controller and observer on ``config.model_plant``."""
+    linear = linearize(config.model_plant)
+    ctrl = config.controller
+    plant_report = controllability(linear.A, linear.B)
+    if isinstance(ctrl, FSLQRConfig):
+        bank = filter_bank(state_weights=ctrl.state_weights, input_weights=ctrl.input_weights)
+        A_a, B_a, Q_a, R_a, N_a = augment(linear, bank)
+        names = STATE_NAMES + bank.q_names + bank.r_names
+        aug_report = controllability(A_a, B_a)
+    elif isinstance(ctrl, LQRConfig):
+        bank = None
+        A_a, B_a = linear.A, linear.B
+        Q_a = np.diag([ctrl.q[s] for s in STATE_NAMES])
+        R_a = np.diag([ctrl.r[u] for u in INPUT_NAMES])
+        N_a = np.zeros(B_a.shape)
+        names = STATE_NAMES
+        aug_report = plant_report
+    else:  # pragma: no cover - the config union has two members
+        raise DesignError(f"unknown controller kind {ctrl.kind!r}")
+    K = solve_lqr(A_a, B_a, Q_a, R_a, N_a, names=names)
+    observer = design_observer(linear, config.observer.pole_values()) if config.observer else None
+    return Design(
+        kind=ctrl.kind, linear=linear, A_a=A_a, B_a=B_a, Q_a=Q_a, R_a=R_a, N_a=N_a, K=K,
+        closed_loop_poles=sort_slowest_first(np.linalg.eigvals(A_a - B_a @ K)),
+        augmented_states=names, controllability_plant=plant_report,
+        controllability_augmented=aug_report, bank=bank, observer=observer,
+    )
