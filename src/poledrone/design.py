@@ -162,18 +162,30 @@ def check_lqr_assumptions(A, B, Q, R, N, *, names: tuple[str, ...]) -> None:
         )
 
 
+def _distinct(modes: list[complex]) -> list[complex]:
+    out: list[complex] = []
+    for m in modes:
+        if all(abs(m - o) > 1e-6 * max(1.0, abs(m)) for o in out):
+            out.append(m)
+    return out
+
+
 def _fmt_modes(modes: list[complex]) -> str:
-    return ", ".join(f"{m.real:.4g}{m.imag:+.4g}j" if abs(m.imag) > 1e-12 else f"{m.real:.4g}" for m in modes)
+    return ", ".join(f"{m.real:.4g}{m.imag:+.4g}j" if abs(m.imag) > 1e-12 else f"{m.real:.4g}" for m in _distinct(modes))
 
 
 def _weightless(modes, A_bar, H, names) -> str:
-    """Name the states that span the undetectable mode(s) (largest eigvec components)."""
+    """Name the states that span the undetectable mode(s): the PBH null space at each mode."""
     n = A_bar.shape[0]
     found = []
-    for lam in modes:
+    for lam in _distinct(modes):
         M = np.vstack([lam * np.eye(n) - A_bar, H])
-        v = np.linalg.svd(M)[2][-1].conj()
-        found.extend(names[i] for i in np.argsort(-np.abs(v))[:2] if abs(v[i]) > 0.3)
+        _, sv, vh = np.linalg.svd(M)
+        null = vh[sv <= 1e-9 * max(1.0, sv[0])] if sv.size == n else vh[-1:]
+        for v in null:
+            found.extend(names[i] for i in np.nonzero(np.abs(v) > 0.3)[0])
+        if not null.size:
+            found.extend(names[i] for i in np.argsort(-np.abs(vh[-1]))[:1])
     return ", ".join(dict.fromkeys(found)) or "the states of that mode"
 
 

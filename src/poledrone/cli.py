@@ -1,0 +1,246 @@
+"""Command-line interface: a thin typer layer over the library.
+
+Each command loads the config, calls one library function and maps errors to exit
+codes: 0 success, 1 a design or run that failed on a valid config, 2 a bad config or
+usage.  Every problem is one line on stderr; a traceback reaching the user is a bug.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import numpy as np
+import typer
+
+from .loader import ConfigError, load_config, resolved_dict
+
+app = typer.Typer(
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+    no_args_is_help=True,
+    help="poledrone: FS-LQR experiments on a pole-balancing quadcopter (thesis reproduction).",
+)
+
+ConfigArg = Annotated[Path, typer.Argument(help="Experiment config (YAML).", show_default=False)]
+SetOpt = Annotated[
+    Optional[list[str]],
+    typer.Option("--set", help="Override a config key: key.path=value (value parsed as YAML). Repeatable."),
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
+
+
+class Exit(Exception):
+    """Stop a command with an exit code after printing ``lines`` on stderr."""
+
+    def __init__(self, code: int, lines: list[str]):
+        super().__init__("\n".join(lines))
+        self.code = code
+        self.lines = lines
+
+
+def fail(code: int, *lines: str) -> None:
+    raise Exit(code, list(lines))
+
+
+def _err(line: str) -> None:
+    print(line, file=sys.stderr)
+
+
+def guarded(fn):
+    """Map library errors to one line each and an exit code (0 ok, 1 failed, 2 bad input)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        from .design import DesignError
+
+        try:
+            return fn(*args, **kwargs)
+        except Exit as exc:
+            lines, code = exc.lines, exc.code
+        except ConfigError as exc:
+            lines, code = exc.problems, 2
+        except DesignError as exc:
+            lines, code = [f"error: design failed: {exc}"], 1
+        except KeyboardInterrupt:
+            lines, code = ["interrupted"], 130
+        except (typer.Exit, typer.Abort):
+            raise
+        except Exception as exc:  # a bug: still one line, never a traceback
+            lines, code = [f"internal error: {type(exc).__name__}: {' '.join(str(exc).split())}"], 1
+        for line in lines:
+            _err(line)
+        raise typer.Exit(code)
+
+    return wrapper
+
+
+def _load(config: Path, overrides: list[str] | None):
+    return load_config(config, overrides=tuple(overrides or ()))
+
+
+def _clean(value):
+    """JSON-safe: NaN/inf become null, numpy scalars become Python numbers."""
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def _pairs(values) -> list[list[float]]:
+    return [[float(np.real(v)), float(np.imag(v))] for v in values]
+
+
+def _fmt_pole(v: complex) -> str:
+    return f"{v.real:.6g}" if abs(v.imag) < 1e-12 else f"{v.real:.6g} {'+' if v.imag > 0 else '-'} {abs(v.imag):.6g}j"
+
+
+# --------------------------------------------------------------------------- design
+def design_summary(d) -> dict:
+    """The JSON object ``poledrone design --json`` prints."""
+    out = {
+        "kind": d.kind,
+        "hover_input": d.linear.u_eq.tolist(),
+        "open_loop_poles": _pairs(np.linalg.eigvals(d.linear.A)),
+        "controllability": {
+            "plant": d.controllability_plant.as_dict(),
+            "augmented": d.controllability_augmented.as_dict(),
+        },
+        "augmented_states": list(d.augmented_states),
+        "gain_shape": list(d.K.shape),
+        "gain": d.K.tolist(),
+        "closed_loop_poles": _pairs(d.closed_loop_poles),
+    }
+    if d.observer is not None:
+        out["observability"] = d.observer.observability.as_dict()
+        out["observer_gain"] = d.observer.H.tolist()
+        out["observer_poles_requested"] = _pairs(d.observer.requested_poles)
+        out["observer_poles"] = _pairs(d.observer.achieved_poles)
+    return _clean(out)
+
+
+def _print_design(d) -> None:
+    lin = d.linear
+    ol = np.linalg.eigvals(lin.A)
+    print(f"controller: {d.kind}")
+    print(f"linearization at hover: A {lin.A.shape}, B {lin.B.shape}, hover thrust {lin.u_eq[0]:.6g} N")
+    print(f"  open-loop eigenvalues with Re > 0: {', '.join(_fmt_pole(v) for v in ol if v.real > 1e-9) or 'none'}")
+    for label, rep in (("plant (A, B)", d.controllability_plant), ("augmented (A_a, B_a)", d.controllability_augmented)):
+        verdict = "controllable" if rep.full else "NOT controllable"
+        print(f"controllability {label}: rank {rep.rank} of {rep.n} ({verdict}), PBH margin {rep.margin:.3g} "
+              f"at {_fmt_pole(rep.weakest_mode)}")
+    print(f"gain K: {d.K.shape[0]} x {d.K.shape[1]} over states {', '.join(d.augmented_states)}")
+    print(f"closed-loop eigenvalues ({len(d.closed_loop_poles)}, slowest first):")
+    for v in d.closed_loop_poles:
+        print(f"  {_fmt_pole(v)}")
+    if d.observer is not None:
+        obs = d.observer
+        rep = obs.observability
+        print(f"observability (A_p, C_p): rank {rep.rank} of {rep.n}, PBH margin {rep.margin:.3g}")
+        print("observer gain H (rows a, va, b, vb; columns a, b):")
+        for row in obs.H:
+            print("  " + "  ".join(f"{v:12.6g}" for v in row))
+        print("observer poles requested -> achieved:")
+        for req, ach in zip(obs.requested_poles, obs.achieved_poles):
+            print(f"  {_fmt_pole(req)} -> {_fmt_pole(ach)}")
+
+
+@app.command()
+@guarded
+def design(config: ConfigArg, json_out: JsonOpt = False, set_: SetOpt = None) -> None:
+    """Design the controller and observer; print the analysis and the closed-loop poles."""
+    from .design import design as make_design
+
+    d = make_design(_load(config, set_))
+    if json_out:
+        print(json.dumps(design_summary(d)))
+    else:
+        _print_design(d)
+
+
+@app.command()
+@guarded
+def validate(
+    config: ConfigArg,
+    show: Annotated[bool, typer.Option("--show", help="Print the resolved config (YAML).")] = False,
+    set_: SetOpt = None,
+) -> None:
+    """Check a config without designing."""
+    import yaml
+
+    cfg = _load(config, set_)
+    if show:
+        print(yaml.safe_dump(resolved_dict(cfg), sort_keys=False), end="")
+    else:
+        print(f"{config}: ok ({cfg.name})")
+
+
+# --------------------------------------------------------------------------- run
+def _print_metrics(metrics: dict) -> None:
+    width = max(len(k) for k in metrics)
+    for key, value in metrics.items():
+        shown = f"{value:.6g}" if isinstance(value, float) else str(value)
+        print(f"  {key:<{width}}  {shown}")
+
+
+@app.command()
+@guarded
+def run(
+    config: ConfigArg,
+    out: Annotated[Optional[Path], typer.Option("--out", help="HDF5 output (default results/runs/<name>.h5).")] = None,
+    json_out: JsonOpt = False,
+    plot: Annotated[bool, typer.Option("--plot", help="Also write the run's figures beside its file.")] = False,
+    set_: SetOpt = None,
+) -> None:
+    """Design, simulate the nonlinear closed loop, write the HDF5 file and print the metrics."""
+    from .experiment import run_experiment
+
+    outcome = run_experiment(_load(config, set_), out=out)
+    metrics = outcome.metrics.flat()
+    if json_out:
+        print(json.dumps(_clean(outcome.metrics.as_dict())))
+    else:
+        print(f"{outcome.config.name}: {outcome.result.status} ({outcome.result.message})")
+        print(f"wrote {outcome.path}")
+        _print_metrics(metrics)
+    if plot:
+        from .plot import plot_run
+
+        for path in plot_run(outcome.path, out_dir=outcome.path.parent):
+            _err(f"figure {path}")
+    if outcome.result.status != "completed":
+        fail(1, f"error: run {outcome.result.status}: {outcome.result.message}")
+
+
+@app.command()
+@guarded
+def reproduce(
+    out: Annotated[Path, typer.Option("--out", help="Markdown report.")] = Path("results/thesis.md"),
+    configs: Annotated[Path, typer.Option("--configs", help="Folder with the thesis's scenario configs.")] = Path("configs"),
+    baseline: Annotated[Optional[Path], typer.Option("--baseline", help="Also write the scenarios' metrics JSON here.")] = None,
+) -> None:
+    """Run the thesis's scenarios and write the claim-by-claim comparison."""
+    from .reproduce import reproduce as make_report
+
+    path = make_report(configs_dir=configs, out=out, baseline_dir=baseline)
+    print(f"wrote {path}")
+
+
+# ---- sweep (poledrone.sweep) ----
+# ---- compare (poledrone.compare) ----
+# ---- plot (poledrone.plot) ----
+
+
+def main() -> None:
+    """Console entry point."""
+    app()

@@ -1,0 +1,143 @@
+"""HDF5 run files: traces, design matrices, metrics and provenance, written atomically.
+
+Layout (netCDF4-compatible, so xarray opens it with ``engine="h5netcdf"``)::
+
+    /traces/time                 (N,) s, dimension scale
+    /traces/<signal>             (N,) one per signal, gzip, chunked along time,
+                                 attrs units, long_name
+    /design/A, B, K, A_a, B_a    matrices; closed_loop_poles, observer_* as (n, 2) [re, im]
+    /metrics                     attrs: one per metric (nested ones dotted)
+    /  (root attrs)              config_json, config_yaml, poledrone/numpy/scipy/control
+                                 versions, seed, status, message, end_time_s, substeps,
+                                 rk4_step_s, wall_time_s
+
+A temporary file in the target folder is renamed into place only once complete, so a
+crash or Ctrl-C leaves neither a half-written file nor a temporary one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import control
+import h5py
+import numpy as np
+import scipy
+import yaml
+
+from . import __version__
+from .config import INPUT_NAMES, STATE_NAMES, ExperimentConfig
+from .design import Design
+from .loader import resolved_dict
+from .metrics import Metrics
+from .plant import INPUT_LONG_NAMES, INPUT_UNITS, STATE_LONG_NAMES, STATE_UNITS
+from .simulate import ESTIMATE_NAMES, SimResult
+
+CHUNK = 4096
+
+
+def _signals(result: SimResult) -> list[tuple[str, np.ndarray, str, str]]:
+    """(name, values (N,), units, long_name) for every trace."""
+    out = [(s, result.states[:, i], STATE_UNITS[i], STATE_LONG_NAMES[i]) for i, s in enumerate(STATE_NAMES)]
+    out += [(u, result.inputs[:, i], INPUT_UNITS[i], INPUT_LONG_NAMES[i]) for i, u in enumerate(INPUT_NAMES)]
+    out += [(f"du_{u}", result.du[:, i], INPUT_UNITS[i], f"{INPUT_LONG_NAMES[i]}, deviation from hover")
+            for i, u in enumerate(INPUT_NAMES)]
+    out += [(f"{p}_ref", result.reference[:, i], "m", f"{p} position reference") for i, p in enumerate("xyz")]
+    measured = ("a", "b") + tuple(s for s in result.noisy_channels if s not in ("a", "b"))
+    for s in measured:
+        i = STATE_NAMES.index(s)
+        out.append((f"{s}_meas", result.measurements[:, i], STATE_UNITS[i], f"measured {STATE_LONG_NAMES[i]}"))
+    if result.estimates is not None:
+        units = ("m", "m/s", "m", "m/s")
+        for k, name in enumerate(ESTIMATE_NAMES):
+            out.append((name, result.estimates[:, k], units[k], f"observer estimate of {name[:-4]}"))
+    for k, name in enumerate(result.filter_names):
+        out.append((name, result.filter_states[:, k], "1", f"controller filter state {name}"))
+    return out
+
+
+def _poles(values: np.ndarray) -> np.ndarray:
+    values = np.asarray(values, complex)
+    return np.column_stack([values.real, values.imag]) if values.size else np.zeros((0, 2))
+
+
+def _write(f: h5py.File, *, config: ExperimentConfig, design: Design, result: SimResult, metrics: Metrics) -> None:
+    resolved = resolved_dict(config)
+    f.attrs["config_json"] = json.dumps(resolved, sort_keys=True)
+    f.attrs["config_yaml"] = yaml.safe_dump(resolved, sort_keys=False)
+    f.attrs["poledrone_version"] = __version__
+    f.attrs["numpy_version"] = np.__version__
+    f.attrs["scipy_version"] = scipy.__version__
+    f.attrs["control_version"] = control.__version__
+    f.attrs["seed"] = config.noise.seed
+    f.attrs["status"] = result.status
+    f.attrs["message"] = result.message
+    f.attrs["end_time_s"] = result.end_time
+    f.attrs["substeps"] = result.substeps
+    f.attrs["rk4_step_s"] = result.step
+    f.attrs["fastest_mode_rad_s"] = result.fastest_mode
+    f.attrs["wall_time_s"] = result.wall_time
+    traces = f.create_group("traces")
+    n = result.time.size
+    chunks = (max(1, min(n, CHUNK)),)
+    time = traces.create_dataset("time", data=result.time, chunks=chunks, compression="gzip")
+    time.attrs["units"] = "s"
+    time.attrs["long_name"] = "time"
+    time.make_scale("time")
+    for name, values, units, long_name in _signals(result):
+        ds = traces.create_dataset(name, data=np.asarray(values, float), chunks=chunks, compression="gzip")
+        ds.attrs["units"] = units
+        ds.attrs["long_name"] = long_name
+        ds.dims[0].attach_scale(time)
+    g = f.create_group("design")
+    g.attrs["kind"] = design.kind
+    g.attrs["augmented_states"] = json.dumps(list(design.augmented_states))
+    for key in ("A", "B"):
+        g.create_dataset(key, data=getattr(design.linear, key))
+    for key in ("K", "A_a", "B_a", "Q_a", "R_a", "N_a"):
+        g.create_dataset(key, data=getattr(design, key))
+    g.create_dataset("closed_loop_poles", data=_poles(design.closed_loop_poles)).attrs["columns"] = "re, im"
+    g.attrs["controllability_plant"] = json.dumps(design.controllability_plant.as_dict())
+    g.attrs["controllability_augmented"] = json.dumps(design.controllability_augmented.as_dict())
+    if design.observer is not None:
+        obs = design.observer
+        g.create_dataset("observer_gain", data=obs.H)
+        g.create_dataset("observer_poles_requested", data=_poles(obs.requested_poles)).attrs["columns"] = "re, im"
+        g.create_dataset("observer_poles", data=_poles(obs.achieved_poles)).attrs["columns"] = "re, im"
+        g.attrs["observability"] = json.dumps(obs.observability.as_dict())
+    m = f.create_group("metrics")
+    for key, value in metrics.flat().items():
+        m.attrs[key] = value
+
+
+def write_run(path: str | Path, *, config: ExperimentConfig, design: Design, result: SimResult, metrics: Metrics) -> Path:
+    """Write one run's HDF5 file atomically; returns the final path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w", track_order=True) as f:
+            _write(f, config=config, design=design, result=result, metrics=metrics)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a run file is an ordinary file
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_traces(path: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray], dict]:
+    """Read a run file back: time (N,), {signal: (N,)}, and the root attributes."""
+    with h5py.File(path, "r") as f:
+        g = f["traces"]
+        time = g["time"][()]
+        signals = {k: g[k][()] for k in g if k != "time"}
+        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+        attrs["metrics"] = dict(f["metrics"].attrs) if "metrics" in f else {}
+    return time, signals, attrs

@@ -1,0 +1,144 @@
+"""Summary metrics of a run.  Names are a contract: sweeps, baselines and CI compare them.
+
+Whole run: peak angles, tilt, pole tilt, thrust and torque extremes, control energy,
+status and end time.  Evaluation window ``[simulation.window_start, end]``: position
+error; circle radius and phase lag; set-point final error, settling time, overshoot;
+observer estimation error.  A window that the run never reached gives NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .config import CircleReference, ExperimentConfig, SetpointReference
+from .plant import IDX
+from .simulate import SimResult
+
+SETTLING_FRACTION = 0.05  # settling band: 5 % of the initial distance to the set-point
+OBSERVED = ("a", "va", "b", "vb")
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Summary of one run (angles in degrees, lengths in m, thrust in N, torque in N m)."""
+
+    status: str
+    end_time_s: float
+    max_abs_roll_deg: float
+    max_abs_pitch_deg: float
+    max_abs_yaw_deg: float
+    max_tilt_deg: float
+    max_pole_tilt_deg: float
+    max_pole_axis_deg: float
+    max_thrust_N: float
+    min_thrust_N: float
+    max_abs_torque_Nm: float
+    control_energy: float
+    rms_position_error_m: float
+    max_position_error_m: float
+    max_abs_z_error_m: float
+    mean_radius_m: float | None = None
+    radius_error_pct: float | None = None
+    phase_lag_deg: float | None = None
+    final_position_error_m: float | None = None
+    settling_time_s: float | None = None
+    overshoot_pct: float | None = None
+    observer_rms_error: dict[str, float] | None = None
+
+    def as_dict(self) -> dict:
+        """Metrics as a mapping, absent (None) entries dropped."""
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+    def flat(self) -> dict:
+        """Nested entries flattened with dots (``observer_rms_error.va``)."""
+        out = {}
+        for k, v in self.as_dict().items():
+            if isinstance(v, dict):
+                out.update({f"{k}.{kk}": vv for kk, vv in v.items()})
+            else:
+                out[k] = v
+        return out
+
+
+def _peak(values: np.ndarray) -> float:
+    return float(np.max(np.abs(values))) if values.size else math.nan
+
+
+def _trapz(y: np.ndarray, t: np.ndarray) -> float:
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t))) if t.size > 1 else 0.0
+
+
+def _wrap_deg(angle_rad: np.ndarray) -> np.ndarray:
+    return np.degrees((angle_rad + np.pi) % (2 * np.pi) - np.pi)
+
+
+def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
+    """Compute :class:`Metrics` from a run's traces."""
+    t, x = result.time, result.states
+    L = config.plant.pole_length
+    a, b = x[:, IDX["a"]], x[:, IDX["b"]]
+    roll, pitch = x[:, IDX["roll"]], x[:, IDX["pitch"]]
+    tilt = np.arccos(np.clip(np.cos(roll) * np.cos(pitch), -1.0, 1.0))
+    pole = np.arcsin(np.clip(np.hypot(a, b) / L, 0.0, 1.0))
+    pole_axis = np.arcsin(np.clip(np.maximum(np.abs(a), np.abs(b)) / L, 0.0, 1.0))
+    pos = x[:, [IDX["x"], IDX["y"], IDX["z"]]]
+    err = pos - result.reference
+    err_norm = np.linalg.norm(err, axis=1)
+    win = t >= config.simulation.window_start - 1e-12
+    nan = math.nan
+    w_err = err_norm[win]
+    fields = dict(
+        status=result.status,
+        end_time_s=float(result.end_time),
+        max_abs_roll_deg=math.degrees(_peak(roll)),
+        max_abs_pitch_deg=math.degrees(_peak(pitch)),
+        max_abs_yaw_deg=math.degrees(_peak(x[:, IDX["yaw"]])),
+        max_tilt_deg=math.degrees(_peak(tilt)),
+        max_pole_tilt_deg=math.degrees(_peak(pole)),
+        max_pole_axis_deg=math.degrees(_peak(pole_axis)),
+        max_thrust_N=float(np.max(result.inputs[:, 0])) if t.size else nan,
+        min_thrust_N=float(np.min(result.inputs[:, 0])) if t.size else nan,
+        max_abs_torque_Nm=_peak(result.inputs[:, 1:]),
+        control_energy=_trapz(np.sum(result.du**2, axis=1), t),
+        rms_position_error_m=float(np.sqrt(np.mean(w_err**2))) if w_err.size else nan,
+        max_position_error_m=float(np.max(w_err)) if w_err.size else nan,
+        max_abs_z_error_m=_peak(err[win, 2]) if w_err.size else nan,
+    )
+    ref = config.reference
+    if isinstance(ref, CircleReference):
+        cx, cy = ref.center
+        dx, dy = pos[win, 0] - cx, pos[win, 1] - cy
+        rx, ry = result.reference[win, 0] - cx, result.reference[win, 1] - cy
+        radius = np.hypot(dx, dy)
+        lag = _wrap_deg(np.arctan2(rx, ry) - np.arctan2(dx, dy)) * (1.0 if ref.omega >= 0 else -1.0)
+        mean_r = float(np.mean(radius)) if radius.size else nan
+        fields.update(
+            mean_radius_m=mean_r,
+            radius_error_pct=100.0 * (mean_r - ref.radius) / ref.radius,
+            phase_lag_deg=float(np.mean(lag)) if lag.size else nan,
+        )
+    elif isinstance(ref, SetpointReference):
+        target = np.asarray(ref.position)
+        step = target - pos[0]
+        d0 = float(np.linalg.norm(step))
+        outside = np.nonzero(err_norm > SETTLING_FRACTION * d0)[0]
+        settle = float(t[outside[-1]]) if outside.size else 0.0
+        over = [
+            100.0 * max(0.0, float(np.max((pos[:, k] - target[k]) * np.sign(step[k])))) / abs(step[k])
+            for k in range(3) if abs(step[k]) > 1e-12
+        ]
+        fields.update(
+            final_position_error_m=float(err_norm[-1]) if t.size else nan,
+            settling_time_s=settle,
+            overshoot_pct=max(over) if over else 0.0,
+        )
+    if result.estimates is not None:
+        fields["observer_rms_error"] = {
+            name: (float(np.sqrt(np.mean((result.estimates[win, k] - x[win, IDX[name]]) ** 2)))
+                   if w_err.size else nan)
+            for k, name in enumerate(OBSERVED)
+        }
+    return Metrics(**fields)
