@@ -216,9 +216,6 @@ def test_rotated_chain_staircase_rank():
     assert controllability(A, B).rank == 3
 
 
-@pytest.mark.xfail(strict=True, reason="unreachable_unstable_modes relies on PBH at computed eigenvalues; a "
-                                        "defective (Jordan) eigenvalue in a dense basis is computed ~1e-4 off, "
-                                        "the PBH margin (~4e-5) exceeds REL_TOL and the unreached mode at 0 is missed")
 def test_rotated_chain_unreached_marginal_mode_is_reported():
     A, B = _rotated_marginal_chain()
     assert unreachable_unstable_modes(A, B) != []

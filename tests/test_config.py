@@ -174,9 +174,9 @@ def test_config_is_frozen(tmp_path):
         ("controller:\n  state_weights:\n    x: {tf: {num: [1, 0, 0], den: [1, 2]}}\n", 3,
          "controller.state_weights.x.tf", r"proper.*2.*1"),
         ("controller:\n  state_weights:\n    x:\n      tf: {num: [1], den: [0, 1]}\n", 4,
-         "controller.state_weights.x.tf", r"leading coefficient"),
+         "controller.state_weights.x.tf.den", r"leading coefficient"),
         ("controller:\n  input_weights:\n    thrust: {tf: {num: [1, 0], den: [0]}}\n", 3,
-         "controller.input_weights.thrust.tf", r"leading coefficient"),
+         "controller.input_weights.thrust.tf.den", r"leading coefficient"),
         ("controller:\n  state_weights:\n    x:\n      resonator: {gain: 1, omega: -3}\n", 4,
          "controller.state_weights.x.resonator.omega", r"must be >= 0"),
         ("controller:\n  state_weights:\n    x: {foo: {gain: 1}}\n", 3,
@@ -209,8 +209,6 @@ def test_duration_shorter_than_dt(tmp_path):
     assert "duration" in line and "dt" in line
 
 
-@pytest.mark.xfail(strict=True, reason="duration < dt is reported at the 'simulation' section line, "
-                                        "not at simulation.duration's own line")
 def test_duration_shorter_than_dt_points_at_duration(tmp_path):
     path = write(tmp_path, "name: d\nsimulation:\n  dt: 0.001\n  duration: 0.0001\n")
     assert_located(single_problem(path), path, 4, "simulation.duration")
@@ -245,15 +243,11 @@ def test_observer_feedback_without_observer_section(tmp_path):
     assert "observer" in line.split("controller.feedback", 1)[1]
 
 
-@pytest.mark.xfail(strict=True, reason="the observer-needed error is reported as '(top level)' at line 1 "
-                                        "instead of at controller.feedback's line and key path")
 def test_observer_feedback_error_points_at_feedback_key(tmp_path):
     path = write(tmp_path, "name: f\nreference: {kind: circle}\ncontroller:\n  feedback: observer\n")
     assert_located(single_problem(path), path, 4, "controller.feedback")
 
 
-@pytest.mark.xfail(strict=True, reason="a NaN observer pole yields two lines (one per union member, "
-                                        "one of them pydantic's raw 'Input should be a valid tuple')")
 def test_nan_observer_pole_is_one_problem(tmp_path):
     path = write(tmp_path, "observer:\n  poles: [.nan, -2, -3, -4]\n")
     message = assert_located(single_problem(path), path, 2, "observer.poles.0")
@@ -357,8 +351,6 @@ def test_override_yaml_values(minimal):
     assert isinstance(cfg.controller.state_weights["z"], TfWeight)
 
 
-@pytest.mark.xfail(strict=True, reason="PyYAML's YAML 1.1 resolver reads 1e-3 (no dot) as the string '1e-3', "
-                                        "so 'dt: 1e-3' is rejected as 'must be a number (got '1e-3')'")
 def test_exponent_without_dot_is_a_number(tmp_path):
     cfg = load_config(write(tmp_path, "reference: {kind: circle}\nsimulation:\n  dt: 1e-3\n"))
     assert_allclose(cfg.simulation.dt, 1e-3, rtol=0, atol=0)
@@ -422,8 +414,6 @@ def test_override_revalidation_catches_cross_field(minimal):
     assert_allclose(cfg.observer.pole_values(), [-1, -2, -5, -12], rtol=0, atol=0)
 
 
-@pytest.mark.xfail(strict=True, reason="with two overrides of the same key, the error is attributed to the "
-                                        "first (--set plant.mass=2) although the bad value came from the last")
 def test_bad_override_attributed_to_the_override_that_set_it(minimal):
     line = single_problem(minimal, overrides=["plant.mass=2", "plant.mass=-1"])
     assert line.startswith("--set plant.mass=-1: plant.mass: "), line

@@ -254,9 +254,6 @@ def _rotated_chain_problem(seed=1):
     return T @ A @ T.T, T @ B, T @ Q @ T.T, np.eye(1), np.zeros((n, 1))
 
 
-@pytest.mark.xfail(strict=True, reason="check_lqr_assumptions misses an undetectable mode at a defective "
-                                        "eigenvalue in a dense basis (PBH at computed eigenvalues), and "
-                                        "solve_lqr then accepts a closed loop with a pole at ~ -4e-16")
 def test_undetectable_chain_in_rotated_basis_is_rejected():
     A, B, Q, R, N = _rotated_chain_problem()
     with pytest.raises(DesignError, match=r"not detectable|not stable"):

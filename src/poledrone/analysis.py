@@ -44,8 +44,15 @@ class RankReport:
                 "weakest_mode": [self.weakest_mode.real, self.weakest_mode.imag]}
 
 
-def staircase_rank(A: np.ndarray, B: np.ndarray, *, rel_tol: float = REL_TOL) -> int:
-    """Dimension of the controllable subspace of (A, B) by orthogonal staircase reduction."""
+def staircase(A: np.ndarray, B: np.ndarray, *, rel_tol: float = REL_TOL) -> tuple[int, np.ndarray]:
+    """Orthogonal staircase reduction of (A, B).
+
+    Returns
+    -------
+    rank : dimension of the controllable subspace
+    A_unc : (n - rank, n - rank) the uncontrollable block (its eigenvalues are the
+        uncontrollable modes, computed without any eigenvalue of A being needed)
+    """
     scale = max(np.linalg.norm(np.hstack([A, B]), 2), np.finfo(float).tiny)
     a, b = np.array(A, float), np.array(B, float)
     reached = 0
@@ -57,7 +64,12 @@ def staircase_rank(A: np.ndarray, B: np.ndarray, *, rel_tol: float = REL_TOL) ->
         reached += r
         t = u.T @ a @ u
         b, a = t[r:, :r], t[r:, r:]
-    return reached
+    return reached, a
+
+
+def staircase_rank(A: np.ndarray, B: np.ndarray, *, rel_tol: float = REL_TOL) -> int:
+    """Dimension of the controllable subspace of (A, B) by orthogonal staircase reduction."""
+    return staircase(A, B, rel_tol=rel_tol)[0]
 
 
 def pbh_margins(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -85,7 +97,14 @@ def observability(A: np.ndarray, C: np.ndarray) -> RankReport:
 
 
 def unreachable_unstable_modes(A: np.ndarray, B: np.ndarray, *, rel_tol: float = REL_TOL) -> list[complex]:
-    """Eigenvalues with Re >= 0 that (A, B) cannot move: empty iff (A, B) is stabilizable."""
-    lams, margins = pbh_margins(A, B)
-    tol = 1e-9 * max(1.0, float(np.max(np.abs(lams))))
-    return [complex(lam) for lam, m in zip(lams, margins) if lam.real >= -tol and m <= rel_tol]
+    """Uncontrollable modes with Re >= 0: empty iff (A, B) is stabilizable.
+
+    The modes are the eigenvalues of the staircase's uncontrollable block, so a repeated
+    eigenvalue that ``eigvals(A)`` computes inexactly cannot hide one.
+    """
+    _, a_unc = staircase(A, B, rel_tol=rel_tol)
+    if a_unc.shape[0] == 0:
+        return []
+    lams = np.linalg.eigvals(a_unc)
+    tol = 1e-9 * max(1.0, float(np.linalg.norm(A, 2)))
+    return [complex(lam) for lam in lams if lam.real >= -tol]

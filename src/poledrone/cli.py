@@ -239,6 +239,76 @@ def reproduce(
 # ---- sweep (poledrone.sweep) ----
 # ---- compare (poledrone.compare) ----
 # ---- plot (poledrone.plot) ----
+FormatOpt = Annotated[str, typer.Option("--format", help="Figure format: png, svg or pdf.")]
+
+
+@app.command()
+@guarded
+def plot(
+    paths: Annotated[list[Path], typer.Argument(
+        help="A run file (.h5), a sweep folder holding metrics.csv, or two or more run files with "
+             "--compare-observers.", show_default=False)],
+    out: Annotated[Optional[Path], typer.Option("--out", help="Output folder (default: beside the run file / "
+                                                 "in the sweep folder).")] = None,
+    fmt: FormatOpt = "png",
+    metric: Annotated[Optional[str], typer.Option("--metric", help="Sweep: the metric to chart.")] = None,
+    x: Annotated[Optional[str], typer.Option("--x", help="Sweep: swept key path on the x axis.")] = None,
+    y: Annotated[Optional[str], typer.Option("--y", help="Sweep: a second swept key path (heatmap).")] = None,
+    compare_observers: Annotated[bool, typer.Option(
+        "--compare-observers", help="Overlay the observer estimates of several runs (thesis Figs 5.2-5.5).")] = False,
+    labels: Annotated[Optional[str], typer.Option(
+        "--labels", help="--compare-observers: comma-separated legend labels, one per run.")] = None,
+) -> None:
+    """Write figures: a run's (one per topic), a sweep chart, or an observer comparison."""
+    from .plot import FORMATS, PlotError, plot_observer_comparison, plot_run, plot_sweep
+
+    if fmt not in FORMATS:
+        fail(2, f"error: --format {fmt}: choose one of {', '.join(FORMATS)}")
+    try:
+        if compare_observers:
+            if len(paths) < 2:
+                fail(2, "error: --compare-observers needs two or more run files")
+            out_dir = out if out is not None else paths[0].parent
+            name = "_vs_".join(p.stem for p in paths) + f"_observer.{fmt}"
+            written = [plot_observer_comparison(paths, labels=labels.split(",") if labels else None,
+                                                out=out_dir / name, fmt=fmt)]
+        elif len(paths) != 1:
+            fail(2, "error: plot takes one run file or sweep folder (several run files need --compare-observers)")
+        elif paths[0].is_dir():
+            if metric is None:
+                fail(2, f"error: {paths[0]} is a sweep folder: give --metric")
+            written = plot_sweep(paths[0], metric=metric, x=x, y=y, out_dir=out, fmt=fmt)
+        elif paths[0].suffix == ".h5" or paths[0].is_file():
+            if metric or x or y:
+                fail(2, "error: --metric, --x and --y apply to a sweep folder, not a run file")
+            written = plot_run(paths[0], out_dir=out, fmt=fmt)
+        else:
+            fail(2, f"error: {paths[0]}: no such run file or sweep folder")
+    except PlotError as exc:
+        fail(2, f"error: {exc}")
+    for path in written:
+        print(f"wrote {path}")
+
+
+@app.command("plot-weights")
+@guarded
+def plot_weights(
+    config: ConfigArg,
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("results/figures"),
+    fmt: FormatOpt = "png",
+    set_: SetOpt = None,
+) -> None:
+    """Bode diagrams of the configured FS-LQR weights (thesis Figs 4.15-4.22), one panel per distinct filter."""
+    from .plot import FORMATS
+    from .plot_weights import plot_weights as make_plot
+
+    if fmt not in FORMATS:
+        fail(2, f"error: --format {fmt}: choose one of {', '.join(FORMATS)}")
+    cfg = _load(config, set_)
+    if cfg.controller.kind == "lqr":
+        _err(f"{cfg.name}: plain LQR has no frequency-shaped weights; drawing the constant Q and R diagonals")
+    for path in make_plot(cfg, out_dir=out, fmt=fmt):
+        print(f"wrote {path}")
 
 
 def main() -> None:

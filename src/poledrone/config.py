@@ -263,8 +263,10 @@ ControllerConfig = Annotated[
 
 # --------------------------------------------------------------------------- observer
 Pair = Annotated[tuple[Finite, Finite], Field(strict=False)]
-ComplexPole = Pair
-Pole = Union[Finite, ComplexPole]
+Pole = Annotated[
+    Union[Annotated[Finite, Tag("real")], Annotated[Pair, Tag("complex")]],
+    Discriminator(lambda v: "complex" if isinstance(v, (list, tuple)) else "real"),
+]
 
 
 class ObserverConfig(Strict):
@@ -364,9 +366,9 @@ class SimulationConfig(Strict):
     @model_validator(mode="after")
     def _consistent(self) -> "SimulationConfig":
         if self.duration < self.dt:
-            raise ValueError(f"duration must be >= dt (got duration={self.duration}, dt={self.dt})")
+            raise ValueError(f"duration: must be >= dt (got duration={self.duration}, dt={self.dt})")
         if self.metrics_from is not None and self.metrics_from >= self.duration:
-            raise ValueError(f"metrics_from must be < duration (got {self.metrics_from})")
+            raise ValueError(f"metrics_from: must be < duration (got {self.metrics_from})")
         for name, (lo, hi) in self.bounds.items():
             if not lo < hi:
                 raise ValueError(f"bounds.{name}: lower bound must be < upper bound (got [{lo}, {hi}])")
@@ -408,7 +410,7 @@ class ExperimentConfig(Strict):
     @model_validator(mode="after")
     def _observer_needed(self) -> "ExperimentConfig":
         if self.controller.feedback == "observer" and self.observer is None:
-            raise ValueError("controller.feedback: 'observer' needs an observer section")
+            raise ValueError("controller.feedback: 'observer' needs an observer section")  # key-relative
         return self
 
     @property

@@ -203,7 +203,8 @@ def solve_lqr(A, B, Q, R, N, *, names: tuple[str, ...]) -> np.ndarray:
         raise DesignError(f"the Riccati equation has no stabilizing solution ({' '.join(str(exc).split())})") from None
     K = np.asarray(K)
     poles = np.linalg.eigvals(A - B @ K)
-    if not np.all(np.isfinite(K)) or poles.real.max() >= 0:
+    margin = 1e-9 * max(1.0, float(np.abs(poles).max()))
+    if not np.all(np.isfinite(K)) or poles.real.max() >= -margin:
         raise DesignError(f"the LQR closed loop is not stable (max Re = {poles.real.max():.3g})")
     return K
 

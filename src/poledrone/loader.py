@@ -10,6 +10,7 @@ config, so a path may address a field the file leaves at its default; setting a
 from __future__ import annotations
 
 import copy
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,25 @@ import yaml
 from pydantic import ValidationError
 
 from .config import ExperimentConfig
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads ``1e-3`` (no dot) as a float, as YAML 1.2 does."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."),
+)
+
+
+def _yaml_load(text: str):
+    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
 
 
 class ConfigError(Exception):
@@ -46,7 +66,7 @@ def parse_override(text: str) -> Override:
     if not key.strip() or any(not part for part in path):
         raise ConfigError([f"--set {text}: empty key in path"])
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
+        value = _yaml_load(raw) if raw.strip() else None
     except yaml.YAMLError as exc:
         raise ConfigError([f"--set {text}: value is not valid YAML ({_one_line(exc)})"]) from None
     return Override(path=path, value=value, text=text)
@@ -85,8 +105,8 @@ def read_yaml(path: Path) -> tuple[dict[str, Any], dict[tuple, int]]:
     except OSError as exc:
         raise ConfigError([f"{source}: cannot read ({exc.strerror or exc})"]) from None
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
+        node = yaml.compose(text, Loader=_Loader)
+        data = _yaml_load(text)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
@@ -124,6 +144,16 @@ def _data_path(loc: tuple, data: Any) -> tuple:
             path.append(part)  # a missing or unknown key
         # otherwise: a union tag such as 'fslqr' or 'number' -- skip it
     return tuple(path)
+
+
+_RELATIVE_KEY = re.compile(r"^[a-z_][a-z0-9_]*(\.[a-z_][a-z0-9_]*)*$")
+
+
+def _known_keys(data: Any, path: tuple) -> set:
+    node = data
+    for part in path:
+        node = node.get(part) if isinstance(node, dict) else None
+    return set(node) if isinstance(node, dict) else set()
 
 
 def _message(err: dict) -> str:
@@ -168,19 +198,36 @@ def format_validation_error(
     problems = []
     for err in exc.errors():
         path = _data_path(tuple(err["loc"]), data)
+        message = _message(err)
+        # a cross-field check names its key relative to the model: "duration: must be ..."
+        head, sep, rest = message.partition(": ")
+        if sep and err["type"] == "value_error" and _RELATIVE_KEY.match(head):
+            sub = tuple(head.split("."))
+            node = data
+            for part in path + sub:
+                node = node.get(part) if isinstance(node, dict) else None
+            if node is not None or sub[-1] in _known_keys(data, path + sub[:-1]):
+                path, message = path + sub, rest
         dotted = ".".join(str(p) for p in path) or "(top level)"
         where = source
-        for ov in overrides:
-            if path[: len(ov.path)] == ov.path or ov.path[: len(path)] == path:
-                where = f"--set {ov.text}"
-                break
+        if overrides:
+            # the config was valid before the overrides, so one of them caused this:
+            # the last one sharing the longest key prefix with the error
+            def shared(ov: Override) -> int:
+                k = 0
+                while k < min(len(ov.path), len(path)) and ov.path[k] == path[k]:
+                    k += 1
+                return k
+
+            best = max(reversed(overrides), key=shared)
+            where = f"--set {best.text}"
         else:
             probe = path
             while probe and probe not in lines:
                 probe = probe[:-1]
             if probe in lines:
                 where = f"{source}:{lines[probe]}"
-        problems.append(f"{where}: {dotted}: {_message(err)}")
+        problems.append(f"{where}: {dotted}: {message}")
     return problems
 
 

@@ -133,7 +133,7 @@ def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
         fields.update(
             final_position_error_m=float(err_norm[-1]) if t.size else nan,
             settling_time_s=settle,
-            overshoot_pct=max(over) if over else 0.0,
+            overshoot_pct=float(max(over)) if over else 0.0,
         )
     if result.estimates is not None:
         fields["observer_rms_error"] = {

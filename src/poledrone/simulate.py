@@ -5,7 +5,10 @@ The loop is the thesis's Simulink scheme (SPEC §4): an error system on the posi
 ``dc/dt = Ac c + Bc e``, ``du = Cc c + Dc e`` (state filters driven by e, input filters by
 du), ``u = u* + du`` with the design plant's hover thrust, and the nonlinear model of the
 flown plant.  With an observer, ``dxh/dt = A_p xh + B_p [roll, pitch] + H (C_p xh - [a, b])``
-always runs; ``controller.feedback: observer`` feeds its a, va, b, vb to the controller.
+always runs on the measurements (true state + noise).  ``controller.feedback: state`` gives
+the controller the true state (the thesis's set-up: noise reaches only the observer);
+``controller.feedback: observer`` gives it the measured drone states and the observer's
+a, va, b, vb.
 
 Before integrating, the fastest eigenvalue of the linearized closed loop is compared with
 RK4's stability limit; if ``|lambda| dt`` exceeds :data:`STABILITY_LIMIT` the run sub-steps
@@ -42,8 +45,10 @@ _rhs = numba.njit(cache=True)(rhs)
 def _deriv(X, ref, noise, p, ustar, Ac, Bc, Cc, Dc, Ao, Bo, use_obs, nc, no, out, y, e, u, yo):
     for i in range(16):
         y[i] = X[i] + noise[i]
-        e[i] = y[i]
-    if use_obs:
+        e[i] = X[i]
+    if use_obs:  # measured drone states, estimated pole states
+        for i in range(12):
+            e[i] = y[i]
         for k in range(4):
             e[12 + k] = X[16 + nc + k]
     e[0] -= ref[0]
@@ -324,11 +329,16 @@ def simulate_batch(items: list[tuple[ExperimentConfig, Design]], *, substeps: in
     wall = (_time.perf_counter() - t0) / nb
     results = []
     for b, ((config, design), m) in enumerate(zip(items, mats)):
-        results.append(_result(config, design, m, log[b, : n_valid[b]], int(status[b]), lams[b], nsub, h, wall))
+        code = int(status[b])
+        unstable_step = nsub < substeps_for(lams[b], dt)
+        if code != 0 and unstable_step:
+            code = 2  # the step was unstable for this loop: whatever tripped, the integrator diverged
+        results.append(_result(config, design, m, log[b, : n_valid[b]], code, lams[b], nsub, h, wall,
+                               unstable_step=unstable_step))
     return results
 
 
-def _result(config, design, m: LoopMatrices, X, code, lam, nsub, h, wall) -> SimResult:
+def _result(config, design, m: LoopMatrices, X, code, lam, nsub, h, wall, *, unstable_step: bool) -> SimResult:
     sim = config.simulation
     n = X.shape[0]
     t = np.arange(n) * sim.dt
@@ -337,8 +347,9 @@ def _result(config, design, m: LoopMatrices, X, code, lam, nsub, h, wall) -> Sim
     xh = X[:, N_STATES + nc:] if m.n_obs else None
     r = reference_positions(config.reference, t)
     y = x + m.noise.at(t)
-    e = y.copy()
+    e = x.copy()
     if m.use_obs:
+        e = y.copy()
         e[:, _POLE] = xh
     e[:, [IDX["x"], IDX["y"], IDX["z"]]] -= r
     du = c @ m.Cc.T + e @ m.Dc.T
@@ -349,6 +360,10 @@ def _result(config, design, m: LoopMatrices, X, code, lam, nsub, h, wall) -> Sim
         notes.append(f"completed {sim.duration:g} s")
     elif code == 1:
         notes.append(f"pole dropped past {sim.pole_limit_deg:g} deg at t = {end:.3f} s")
+    elif code == 2 and unstable_step:
+        notes.append(f"the RK4 step {h:.3g} s is unstable for the fastest closed-loop mode "
+                     f"(|lambda| h = {lam * h:.3g} > {STABILITY_LIMIT}): the integrator diverged at t = {end:.3f} s; "
+                     "this is not a physical failure")
     elif code == 2:
         end = n * sim.dt
         notes.append(f"a state became non-finite at t = {end:.3f} s (RK4 step {h:.3g} s was stable for the linearized loop)")

@@ -1,0 +1,145 @@
+"""Closed-loop simulation: events, determinism, observer switch, design/plant split, batching."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+
+from conftest import short
+from poledrone.design import design
+from poledrone.experiment import run_experiment
+from poledrone.plant import IDX
+from poledrone.simulate import simulate, simulate_batch, substeps_for
+
+NOISE = {"seed": 3, "signals": {"a": {"psd": 1e-4, "sample_time": 0.01}, "b": {"std": 0.01}}}
+OBSERVER = {"poles": [-10.0, -20.0, -50.0, -120.0], "initial_estimate": {"a": 0.02}}
+
+
+def run(data=None, **kw):
+    return run_experiment(short(data, **kw), write=False)
+
+
+def test_hover_stays_at_hover():
+    o = run({"reference": {"kind": "setpoint", "position": [0.0, 0.0, 0.0]}}, duration=1.0)
+    assert o.result.status == "completed"
+    assert_allclose(o.result.states, 0.0, atol=1e-12)
+    assert_allclose(o.result.inputs[:, 0], 0.5 * 9.81, rtol=1e-12)
+
+
+def test_pole_dropped_event_stops_and_keeps_the_trace():
+    o = run({"simulation": {"duration": 3.0, "pole_limit_deg": 2.0}})
+    r = o.result
+    assert r.status == "pole_dropped"
+    assert 0.5 < r.end_time < 3.0
+    assert_allclose(r.time[-1], r.end_time)
+    tilt = np.degrees(np.arcsin(np.hypot(r.states[:, IDX["a"]], r.states[:, IDX["b"]])))
+    assert tilt[-1] >= 2.0 and np.all(tilt[:-1] < 2.0)
+    assert o.metrics.status == "pole_dropped" and o.metrics.end_time_s == r.end_time
+
+
+def test_out_of_bounds_event():
+    o = run({"simulation": {"duration": 3.0, "bounds": {"x": [-0.1, 0.1]}}})
+    assert o.result.status == "out_of_bounds"
+    assert abs(o.result.states[-1, IDX["x"]]) > 0.1
+    assert np.all(np.abs(o.result.states[:-1, IDX["x"]]) <= 0.1)
+    assert "x" in o.result.message
+
+
+def test_integrator_blow_up_is_diverged_not_a_dropped_pole():
+    c = short({"controller": {"kind": "lqr"}, "reference": {"kind": "setpoint"}}, duration=0.5)
+    d = design(c)
+    forced = simulate_batch([(c, d)], substeps=1)[0]
+    assert forced.status == "diverged"
+    assert "not a physical failure" in forced.message
+    auto = simulate(c, d)
+    assert auto.status == "completed" and auto.substeps == substeps_for(auto.fastest_mode, c.simulation.dt) > 1
+    assert "substeps" in auto.message
+    assert auto.fastest_mode * auto.step <= 2.5
+
+
+def test_fs_lqr_needs_no_substeps_at_1ms():
+    r = run(duration=0.2).result
+    assert r.substeps == 1
+    assert 600 < r.fastest_mode < 800  # SPEC §5: fastest FS-LQR pole near 600-700 rad/s
+
+
+def test_same_seed_same_traces_other_seed_other_noise():
+    data = {"observer": OBSERVER, "noise": NOISE, "controller": {"feedback": "observer"}}
+    a, b = run(data).result, run(data).result
+    assert_array_equal(a.states, b.states)
+    assert_array_equal(a.measurements, b.measurements)
+    other = run({**data, "noise": {**NOISE, "seed": 4}}).result
+    assert not np.array_equal(a.measurements[:, IDX["a"]], other.measurements[:, IDX["a"]])
+
+
+def test_noise_statistics_follow_psd_over_sample_time():
+    r = run({"observer": OBSERVER, "noise": NOISE}, duration=2.0).result
+    n_a = r.measurements[:, IDX["a"]] - r.states[:, IDX["a"]]
+    held = n_a[::10]  # sample time 10 ms = 10 steps
+    assert_allclose(np.std(held), math.sqrt(1e-4 / 0.01), rtol=0.15)
+    blocks = n_a[:2000].reshape(200, 10)
+    assert_allclose(blocks, np.repeat(blocks[:, :1], 10, axis=1), atol=1e-12)  # held for 10 steps
+    n_b = r.measurements[:, IDX["b"]] - r.states[:, IDX["b"]]
+    assert_allclose(np.std(n_b), 0.01, rtol=0.1)
+
+
+def test_observer_switch():
+    base = {"observer": OBSERVER, "noise": NOISE}
+    truth = run({"observer": OBSERVER}).result
+    state_fb = run(base).result
+    obs_fb = run({**base, "controller": {"feedback": "observer"}}).result
+    # feedback: state -> noise reaches only the observer: the flight is the noise-free one
+    assert_array_equal(state_fb.states, truth.states)
+    assert not np.array_equal(state_fb.estimates, truth.estimates)
+    # feedback: observer -> the controller flies on the (noisy) estimates
+    assert np.max(np.abs(obs_fb.states[:, IDX["a"]] - truth.states[:, IDX["a"]])) > 1e-4
+    assert obs_fb.estimates.shape == (obs_fb.time.size, 4)
+
+
+def test_observer_estimate_converges_without_noise():
+    r = run({"observer": OBSERVER, "reference": {"kind": "setpoint"}}).result
+    err = np.abs(r.estimates[:, 0] - r.states[:, IDX["a"]])
+    assert_allclose(err[0], 0.02, rtol=1e-12)
+    assert err[-1] < 1e-4
+
+
+def test_design_plant_split_z_integrator_removes_mass_error():
+    def final_z_error(kind, mass):
+        o = run({"controller": {"kind": kind}, "reference": {"kind": "setpoint"}, "plant": {"mass": mass},
+                 "design_plant": {"mass": 0.5}}, duration=8.0)
+        assert o.result.status == "completed"
+        assert_allclose(o.result.inputs[0, 0], 0.5 * 9.81 + o.result.du[0, 0])  # feed-forward from the model
+        return o.result.states[-1, IDX["z"]] - 1.0
+
+    fs_nominal, fs_heavy = final_z_error("fslqr", 0.5), final_z_error("fslqr", 0.6)
+    lqr_nominal, lqr_heavy = final_z_error("lqr", 0.5), final_z_error("lqr", 0.6)
+    assert abs(fs_heavy - fs_nominal) < 2e-3        # the integrator absorbs a 20 % mass error
+    assert abs(lqr_heavy - lqr_nominal) > 0.05      # plain LQR sags under the unmodelled weight
+
+
+def test_batch_equals_single_runs():
+    configs = [short({"controller": {"state_weights": {"x": {"resonator": {"gain": g, "omega": 3.0}}}}}, duration=1.0)
+               for g in (300.0, 500.0, 800.0)]
+    items = [(c, design(c)) for c in configs]
+    batch = simulate_batch(items)
+    for (c, d), b in zip(items, batch):
+        single = simulate(c, d)
+        assert_array_equal(single.states, b.states)
+        assert single.status == b.status
+    assert not np.array_equal(batch[0].states, batch[2].states)
+
+
+def test_batch_refuses_mixed_shapes():
+    a = short(duration=0.5)
+    b = short({"controller": {"kind": "lqr"}}, duration=0.5)
+    with pytest.raises(ValueError):
+        simulate_batch([(a, design(a)), (b, design(b))])
+
+
+def test_initial_state_by_name():
+    r = run({"simulation": {"initial_state": {"a": 0.05, "z": 0.3}}, "reference": {"kind": "setpoint"}},
+            duration=0.5).result
+    assert r.states[0, IDX["a"]] == 0.05 and r.states[0, IDX["z"]] == 0.3
