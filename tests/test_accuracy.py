@@ -25,12 +25,13 @@ integrated with h = 0.2 ms (5 substeps); its explicit reference is slow (stiff l
 hence the 1-s duration.
 
 Forcing too few substeps on the plain LQR (|lambda| dt = 11.05 at dt = 1 ms, RK4's limit
-is 2.785) blows the integrator up within ~6 ms.  Measured outcomes on the circle (1 s):
-substeps=1 -> 'pole_dropped' with sqrt(a^2 + b^2) = 2.9e5 m (pole length 1 m!),
-substeps=2 -> 'diverged', substeps=3 -> 'pole_dropped' (|(a, b)| = 46 m),
-substeps >= 4 -> 'completed'.  On the set-point, substeps=3 raises ZeroDivisionError out of
-the numba kernel.  Both are src bugs (see the xfail reasons); the strict xfails turn into
-failures once src is fixed, so the markers must then be removed.
+is 2.785) blows the integrator up within ~6 ms.  The raw kernel outcome on the circle (1 s)
+is 'pole_dropped' for substeps=1 (with sqrt(a^2 + b^2) = 2.9e5 m for a 1-m pole) and for
+substeps=3 (46 m), 'diverged' (non-finite) for substeps=2, and 'completed' for substeps >= 4.
+simulate_batch relabels any stop on a step that is too long as 'diverged' (src commit
+e88397b), and the tests below check that.  On the set-point, substeps=3 still raises
+ZeroDivisionError out of the numba kernel, a src bug recorded as a strict xfail: once src
+is fixed that test XPASSes, which fails the run, so the marker must then be removed.
 """
 
 from __future__ import annotations
@@ -117,34 +118,29 @@ def _lqr(reference: str = "circle"):
     return config, design(config)
 
 
-@pytest.mark.xfail(
-    strict=True, raises=AssertionError,
-    reason="src bug (simulate._integrate): with substeps=1 the RK4 blow-up leaves a finite state "
-           "with sqrt(a^2+b^2) = 2.9e5 m >> L = 1 m at t = 0.006 s, and the pole-limit check "
-           "reports it as 'pole_dropped' instead of 'diverged'",
-)
-def test_forced_single_step_on_lqr_is_reported_as_divergence():
-    config, dsg = _lqr()
-    result = simulate_batch([(config, dsg)], substeps=1)[0]
+def _assert_reported_as_divergence(result):
     assert result.fastest_mode * result.step > STABILITY_LIMIT
     assert result.status != "pole_dropped", result.message
     assert result.status == "diverged", result.message
+    assert "unstable" in result.message, result.message
+    assert result.end_time < 0.01  # blows up within milliseconds
 
 
-def test_forced_two_substeps_on_lqr_is_reported_as_divergence():
-    """|lambda| h = 5.5: blows up to non-finite values, which is detected."""
+def test_forced_single_step_on_lqr_is_reported_as_divergence():
+    """The requested case: substeps=1 on the plain LQR circle (|lambda| dt = 11)."""
     config, dsg = _lqr()
-    result = simulate_batch([(config, dsg)], substeps=2)[0]
-    assert result.status == "diverged", result.message
+    _assert_reported_as_divergence(simulate_batch([(config, dsg)], substeps=1)[0])
 
 
-@pytest.mark.xfail(
-    strict=True, raises=ZeroDivisionError,
-    reason="src bug (plant.rhs compiled by numba with the default error_model='python'): "
-           "on the blown-up state det = m11 m22 - m12^2 cancels to exactly 0.0 (a ~ -4e15 m) "
-           "and ZeroDivisionError escapes simulate_batch instead of status 'diverged'",
-)
-def test_forced_three_substeps_on_lqr_setpoint_does_not_raise():
-    config, dsg = _lqr("setpoint")
-    result = simulate_batch([(config, dsg)], substeps=3)[0]
-    assert result.status == "diverged", result.message
+@pytest.mark.parametrize("reference, substeps", [
+    ("circle", 2), ("circle", 3), ("setpoint", 1), ("setpoint", 2),
+    pytest.param("setpoint", 3, marks=pytest.mark.xfail(
+        strict=True, raises=ZeroDivisionError,
+        reason="src bug (plant.rhs / simulate._deriv compiled by numba with the default "
+               "error_model='python'): on the blown-up state (a ~ -4e15 m) det = m11 m22 - m12^2 "
+               "cancels to exactly 0.0 and ZeroDivisionError escapes simulate_batch instead of "
+               "status 'diverged'")),
+])
+def test_too_few_forced_substeps_are_reported_as_divergence(reference, substeps):
+    config, dsg = _lqr(reference)
+    _assert_reported_as_divergence(simulate_batch([(config, dsg)], substeps=substeps)[0])
