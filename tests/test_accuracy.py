@@ -29,9 +29,9 @@ is 2.785) blows the integrator up within ~6 ms.  The raw kernel outcome on the c
 is 'pole_dropped' for substeps=1 (with sqrt(a^2 + b^2) = 2.9e5 m for a 1-m pole) and for
 substeps=3 (46 m), 'diverged' (non-finite) for substeps=2, and 'completed' for substeps >= 4.
 simulate_batch relabels any stop on a step that is too long as 'diverged' (src commit
-e88397b), and the tests below check that.  On the set-point, substeps=3 still raises
-ZeroDivisionError out of the numba kernel, a src bug recorded as a strict xfail: once src
-is fixed that test XPASSes, which fails the run, so the marker must then be removed.
+e88397b), and the tests below check that.  On the set-point, substeps=3 used to raise
+ZeroDivisionError out of the numba kernel; the kernels now use numba's numpy error model
+(a division by zero gives inf/nan, hence 'diverged').
 """
 
 from __future__ import annotations
@@ -134,12 +134,7 @@ def test_forced_single_step_on_lqr_is_reported_as_divergence():
 
 @pytest.mark.parametrize("reference, substeps", [
     ("circle", 2), ("circle", 3), ("setpoint", 1), ("setpoint", 2),
-    pytest.param("setpoint", 3, marks=pytest.mark.xfail(
-        strict=True, raises=ZeroDivisionError,
-        reason="src bug (plant.rhs / simulate._deriv compiled by numba with the default "
-               "error_model='python'): on the blown-up state (a ~ -4e15 m) det = m11 m22 - m12^2 "
-               "cancels to exactly 0.0 and ZeroDivisionError escapes simulate_batch instead of "
-               "status 'diverged'")),
+    ("setpoint", 3),
 ])
 def test_too_few_forced_substeps_are_reported_as_divergence(reference, substeps):
     config, dsg = _lqr(reference)

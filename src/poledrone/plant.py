@@ -102,7 +102,7 @@ def rhs(x, u, p, out):
     m22 = zeta2 + b * b
     r1 = a * zeta * gz - acc_x * zeta2 - a * s2
     r2 = b * zeta * gz - acc_y * zeta2 - b * s2
-    det = m11 * m22 - m12 * m12
+    det = zeta2 * length * length  # = m11 m22 - m12^2, exactly, without the cancellation
     out[12] = va
     out[13] = (m22 * r1 - m12 * r2) / det
     out[14] = vb

@@ -38,10 +38,11 @@ STATUS = ("completed", "pole_dropped", "diverged", "out_of_bounds")
 ESTIMATE_NAMES = ("a_hat", "va_hat", "b_hat", "vb_hat")
 _POLE = np.array([IDX["a"], IDX["va"], IDX["b"], IDX["vb"]])
 
-_rhs = numba.njit(cache=True)(rhs)
+# error_model="numpy": a division by zero in a blown-up state gives inf/nan (then "diverged"), not an exception
+_rhs = numba.njit(cache=True, error_model="numpy")(rhs)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _deriv(X, ref, noise, p, ustar, Ac, Bc, Cc, Dc, Ao, Bo, use_obs, nc, no, out, y, e, u, yo):
     for i in range(16):
         y[i] = X[i] + noise[i]
@@ -92,7 +93,7 @@ def _noise_at(t, vals, ch, ts, out):
         out[ch[k]] = vals[j, k]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _integrate(X0, P, USTAR, AC, BC, CC, DC, AO, BO, USE_OBS, no, ref, NOISE, ch, ts,
                dt, nsub, nsteps, pole_lim2, lo, hi, log, status, n_valid):
     nb, nt = X0.shape
@@ -329,12 +330,8 @@ def simulate_batch(items: list[tuple[ExperimentConfig, Design]], *, substeps: in
     wall = (_time.perf_counter() - t0) / nb
     results = []
     for b, ((config, design), m) in enumerate(zip(items, mats)):
-        code = int(status[b])
-        unstable_step = nsub < substeps_for(lams[b], dt)
-        if code != 0 and unstable_step:
-            code = 2  # the step was unstable for this loop: whatever tripped, the integrator diverged
-        results.append(_result(config, design, m, log[b, : n_valid[b]], code, lams[b], nsub, h, wall,
-                               unstable_step=unstable_step))
+        results.append(_result(config, design, m, log[b, : n_valid[b]], int(status[b]), lams[b], nsub, h, wall,
+                               unstable_step=nsub < substeps_for(lams[b], dt)))
     return results
 
 
@@ -353,8 +350,11 @@ def _result(config, design, m: LoopMatrices, X, code, lam, nsub, h, wall, *, uns
         e[:, _POLE] = xh
     e[:, [IDX["x"], IDX["y"], IDX["z"]]] -= r
     du = c @ m.Cc.T + e @ m.Dc.T
+    # the non-finite state is not logged: the blow-up happened one step after the last sample
+    end = n * sim.dt if code == 2 else (float(t[-1]) if n else 0.0)
+    if code != 0 and unstable_step:
+        code = 2  # the step was unstable for this loop: whatever tripped, the integrator diverged
     status = STATUS[code]
-    end = float(t[-1]) if n else 0.0
     notes = []
     if code == 0:
         notes.append(f"completed {sim.duration:g} s")
@@ -365,12 +365,11 @@ def _result(config, design, m: LoopMatrices, X, code, lam, nsub, h, wall, *, uns
                      f"(|lambda| h = {lam * h:.3g} > {STABILITY_LIMIT}): the integrator diverged at t = {end:.3f} s; "
                      "this is not a physical failure")
     elif code == 2:
-        end = n * sim.dt
         notes.append(f"a state became non-finite at t = {end:.3f} s (RK4 step {h:.3g} s was stable for the linearized loop)")
     else:
         bad = [s for i, s in enumerate(STATE_NAMES) if x[-1, i] < m.lo[i] or x[-1, i] > m.hi[i]]
         notes.append(f"left simulation.bounds ({', '.join(bad)}) at t = {end:.3f} s")
-    if nsub > 1:
+    if nsub > 1 and not unstable_step:
         notes.append(f"dt = {sim.dt:g} s is unstable for the fastest closed-loop mode (|lambda| = {lam:.4g} rad/s): "
                      f"integrated with {nsub} RK4 substeps of {h:.3g} s")
     noisy = tuple(STATE_NAMES[i] for i in m.noise.channels)
