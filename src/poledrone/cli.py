@@ -237,7 +237,62 @@ def reproduce(
 
 
 # ---- sweep (poledrone.sweep) ----
+@app.command()
+@guarded
+def sweep(
+    config: ConfigArg,
+    grid: Annotated[Optional[list[str]], typer.Option(
+        "--grid", help="PATH=VALUES: a comma list (YAML), linspace(a, b, n), logspace(a, b, n) or "
+                       "range(start, stop, step). Repeatable: the Cartesian product.")] = None,
+    zip_: Annotated[bool, typer.Option("--zip", help="Pair the grids' values instead of their product.")] = False,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Output folder (default results/sweeps/<name>/).")] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", help="Local processes (default: all cores).")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue the sweep in --out (running again "
+                                                          "into the same folder resumes too).")] = False,
+    save_traces: Annotated[str, typer.Option("--save-traces", help="HDF5 files of: none, failed or all points.")] = "failed",
+    rank_by: Annotated[str, typer.Option("--rank-by", help="Metric that ranks the summary's top rows.")] = "rms_position_error_m",
+    scheduler: Annotated[Optional[str], typer.Option(
+        "--scheduler", help="tcp://HOST:PORT of a Dask distributed scheduler (needs poledrone[dask]).")] = None,
+    batch_size: Annotated[Optional[int], typer.Option("--batch-size", help="Points per worker call (default: auto).")] = None,
+    set_: SetOpt = None,
+) -> None:
+    """Sweep config keys over a grid: batched, parallel, resumable; writes metrics.csv."""
+    from .sweep import SweepInterrupted, run_sweep
+
+    try:
+        outcome = run_sweep(_load(config, set_), grid=tuple(grid or ()), zip_=zip_, out=out, workers=workers,
+                            resume=resume, save_traces=save_traces, rank_by=rank_by, scheduler=scheduler,
+                            batch_size=batch_size)
+    except SweepInterrupted as exc:
+        fail(130, str(exc))
+    for line in outcome.summary_lines(rank_by=rank_by):
+        print(line)
+
+
 # ---- compare (poledrone.compare) ----
+@app.command()
+@guarded
+def compare(
+    base: Annotated[Path, typer.Argument(help="Baseline: a run's metrics JSON or a sweep metrics.csv.", show_default=False)],
+    new: Annotated[Path, typer.Argument(help="The table to check against it (same kind).", show_default=False)],
+    tolerances: Annotated[Optional[Path], typer.Option(
+        "--tolerances", help="YAML of per-metric atol/rtol/direction over the packaged defaults.")] = None,
+    markdown: Annotated[Optional[Path], typer.Option("--markdown", help="Also write the markdown report here.")] = None,
+    all_rows: Annotated[bool, typer.Option("--all", help="List every compared value, not only the changed ones.")] = False,
+) -> None:
+    """Compare two metric tables; exit 1 on a regression, 2 on bad input."""
+    from .compare import compare_files
+
+    result = compare_files(base, new, tolerances=tolerances)
+    text = result.markdown(all_rows=all_rows)
+    print(text, end="")
+    if markdown is not None:
+        markdown.parent.mkdir(parents=True, exist_ok=True)
+        markdown.write_text(text, encoding="utf-8")
+    if result.regressed:
+        fail(1, f"error: {len(result.regressions)} regression(s) against {base}")
+
+
 # ---- plot (poledrone.plot) ----
 FormatOpt = Annotated[str, typer.Option("--format", help="Figure format: png, svg or pdf.")]
 

@@ -1,0 +1,162 @@
+"""Benchmark: a poledrone sweep against sequential python-control runs of the same loops.
+
+The sweep: the thesis's FS-LQR on the default 15-s circle (radius 0.5 m, 3 rad/s,
+dt = 1 ms), ``--points`` designs (default 256) with the x and y resonator gains zipped over
+``linspace(300, 700, N)``; every point is a different design.  It is timed end to end,
+as ``poledrone sweep`` runs it: expanding and validating the grid, the process pool
+(``--workers``, default all cores), designing every point, the batched numba RK4, the
+metrics and the appended table.  numba's kernels are loaded once before the clock starts
+(printed separately), as any second command would find them in the on-disk cache.
+
+The reference: python-control's ``input_output_response`` (its defaults: RK45, rtol 1e-3,
+atol 1e-6) on the same closed loop of the first ``--reference-runs`` points, one after the
+other.  The loop is an ``nlsys`` whose update function is poledrone's numba-compiled
+``simulate.closed_loop_derivative`` -- python-control at its cheapest per evaluation (an
+interconnection of python-control blocks around the pure-Python plant is several times
+slower, see bench_simulate.py).  256 such runs would take a quarter of an hour, so only
+``--reference-runs`` are run and the time of 256 is **extrapolated linearly** (mean time per
+run x number of points); the script says so.  Design time is not counted for the
+reference runs (only the integrations), so the ratio is conservative.
+
+Run from the repository root:
+
+    /work/venv/bin/python benchmarks/bench_sweep.py                  # 256 points, 4 reference runs
+    /work/venv/bin/python benchmarks/bench_sweep.py --reference-runs 8 --workers 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+TARGET = 50.0
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--points", type=int, default=256, help="sweep points (default 256)")
+    p.add_argument("--reference-runs", type=int, default=4,
+                   help="python-control runs actually timed; the rest is extrapolated (default 4)")
+    p.add_argument("--workers", type=int, default=None, help="sweep processes (default: all cores)")
+    p.add_argument("--duration", type=float, default=None, help="simulated time, s (default: the config's 15 s)")
+    p.add_argument("--out", type=Path, default=None, help="sweep folder (default: a temporary one, deleted)")
+    return p.parse_args(argv)
+
+
+class _Quiet:
+    """Progress every 10 % on stderr, so a long run shows it is alive."""
+
+    def start(self, *, name, total, skipped):
+        self.total, self.n, self.next = total, 0, max(1, total // 10)
+
+    def done(self, rows):
+        self.n += len(rows)
+        if self.n >= self.next or self.n == self.total:
+            print(f"  sweep: {self.n}/{self.total} points", file=sys.stderr, flush=True)
+            self.next = self.n + max(1, self.total // 10)
+
+    def stop(self):
+        pass
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    if args.out is None:
+        with tempfile.TemporaryDirectory(prefix="poledrone-bench-sweep-") as tmp:
+            return run(args, Path(tmp) / "sweep")
+    return run(args, args.out)
+
+
+def run(args, out: Path) -> int:
+    import control
+    import numba
+    import numpy as np
+    import scipy
+
+    from poledrone.batch import warm
+    from poledrone.design import design
+    from poledrone.loader import config_from_dict
+    from poledrone.plant import IDX
+    from poledrone.references import reference_positions
+    from poledrone.runners import default_workers
+    from poledrone.simulate import closed_loop_derivative, loop_matrices
+    from poledrone.sweep import plan_sweep, run_sweep
+
+    data = {"name": "bench_sweep"}
+    if args.duration is not None:
+        data["simulation"] = {"duration": args.duration}
+    config = config_from_dict(data)
+    n = args.points
+    gains = f"linspace(300, 700, {n})"
+    grid = (f"controller.state_weights.x.resonator.gain={gains}", f"controller.state_weights.y.resonator.gain={gains}")
+    sim = config.simulation
+    workers = args.workers or default_workers()
+    print("poledrone sweep benchmark")
+    print(f"  python {sys.version.split()[0]}, numpy {np.__version__}, scipy {scipy.__version__}, "
+          f"numba {numba.__version__}, control {control.__version__}; {default_workers()} cores available")
+    print(f"  case: FS-LQR on the {config.reference.kind}, {sim.duration:g} s at dt {sim.dt:g} s; {n} points: "
+          f"x and y resonator gains zipped over {gains}")
+    print()
+
+    t0 = time.perf_counter()
+    warm()
+    print(f"numba kernels loaded (or compiled) before timing: {time.perf_counter() - t0:.2f} s")
+
+    # ------------------------------------------------------------------ poledrone sweep
+    t0 = time.perf_counter()
+    outcome = run_sweep(config, grid=grid, zip_=True, out=out, workers=workers, save_traces="none", reporter=_Quiet())
+    t_sweep = time.perf_counter() - t0
+    counts = outcome.counts()
+    if outcome.ran != n:
+        raise SystemExit(f"the sweep ran {outcome.ran} points, expected {n} (is {out} a leftover folder?)")
+    print(f"poledrone sweep: {n} points, {workers} workers, {t_sweep:.2f} s end to end "
+          f"({n / t_sweep:.1f} points/s); status {counts}")
+    print()
+
+    # ------------------------------------------------------------------ python-control reference
+    plan = plan_sweep(config, grid=grid, zip_=True)
+    rows = {r["id"]: r for r in outcome.rows}
+    T = np.arange(sim.n_steps + 1) * sim.dt
+    z16 = np.zeros(16)
+    pos = [IDX["x"], IDX["y"], IDX["z"]]
+    window = T >= sim.window_start - 1e-12
+    k = max(1, min(args.reference_runs, n))
+    walls, diffs = [], []
+    print(f"python-control input_output_response (defaults: RK45 rtol 1e-3 atol 1e-6) on the first {k} points:")
+    for point in plan.points[:k]:
+        cfg = point.config
+        m = loop_matrices(cfg, design(cfg))
+
+        def update(t, x, u, params, m=m, ref_cfg=cfg.reference):
+            return closed_loop_derivative(m, x, ref=reference_positions(ref_cfg, np.array([t]))[0], noise16=z16)
+
+        loop = control.nlsys(update, lambda t, x, u, params: x[:16], states=m.x0.size, inputs=0, outputs=16,
+                             name="closed_loop")
+        t0 = time.perf_counter()
+        resp = control.input_output_response(loop, timepts=T, initial_state=m.x0, t_eval=T)
+        walls.append(time.perf_counter() - t0)
+        states = np.asarray(resp.states).T
+        err = np.linalg.norm(states[window][:, pos] - reference_positions(cfg.reference, T[window]), axis=1)
+        rms = float(np.sqrt(np.mean(err**2)))
+        swept = float(rows[point.id]["rms_position_error_m"])
+        diffs.append(abs(rms - swept) / swept)
+        print(f"  point {point.id} ({point.label()}): {walls[-1]:.2f} s; rms position error "
+              f"{rms:.6g} m vs the sweep's {swept:.6g} m (rel. diff {diffs[-1]:.1e})", flush=True)
+    mean = statistics.fmean(walls)
+    t_ref = mean * n
+    ratio = t_ref / t_sweep
+    print()
+    print(f"reference: {k} runs timed (mean {mean:.2f} s, min {min(walls):.2f} s, max {max(walls):.2f} s); "
+          f"{n} sequential runs EXTRAPOLATED linearly: {mean:.2f} s x {n} = {t_ref:.0f} s")
+    print(f"speed-up: {t_ref:.0f} s / {t_sweep:.2f} s = {ratio:.1f}x "
+          f"({'meets' if ratio >= TARGET else 'MISSES'} the >= {TARGET:g}x target; extrapolated from {k} runs)")
+    print(f"the two integrators agree on the rms position error to {max(diffs):.1e} (relative, worst of {k})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

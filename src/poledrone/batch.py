@@ -1,0 +1,124 @@
+"""The worker side of a sweep: batches of points, and the function that runs one.
+
+:func:`make_batches` groups points whose loops very likely share their structure
+(controller shape, observer, reference, dt, duration, noise layout) and cuts the groups
+into batches.  :func:`run_batch` runs in a worker: it designs every point (a
+:class:`~poledrone.design.DesignError` becomes a ``design_failed`` row), regroups the
+designed points exactly by ``simulate._group_key`` **and** RK4 substep count, and
+integrates each group in one compiled call, so batching never changes a point's
+integration.  Tasks carry plain data (resolved config dicts), so a batch pickles cheaply
+to a process pool or a Dask worker.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+from .config import ExperimentConfig, SimulationConfig
+from .grid import Point
+from .loader import resolved_dict, validate
+from .table import DESIGN_FAILED, Row
+
+MAX_BATCH = 16
+
+
+@dataclass(frozen=True)
+class Task:
+    """One point as shipped to a worker (plain data)."""
+
+    id: str
+    values: tuple[tuple[str, Any], ...]
+    config: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Points run by one worker call; traces go to ``traces_dir`` per ``save_traces``."""
+
+    tasks: tuple[Task, ...]
+    traces_dir: str
+    save_traces: str
+
+
+def warm() -> None:
+    """Compile (or load from numba's disk cache) the simulation kernels in this process."""
+    from .design import design
+    from .simulate import simulate
+
+    config = ExperimentConfig(simulation=SimulationConfig(duration=0.002, dt=0.001))
+    simulate(config, design(config))
+
+
+def init_worker() -> None:
+    """Pool initializer: leave Ctrl-C to the parent, then warm up."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and terminates us
+    warm()
+
+
+def run_batch(batch: Batch) -> list[Row]:
+    """Design, simulate (grouped by loop structure and substeps), measure; one Row per task."""
+    from .design import DesignError, design
+    from .io import write_run
+    from .metrics import compute_metrics
+    from .simulate import _group_key, fastest_mode, loop_matrices, simulate_batch, substeps_for
+
+    rows: dict[str, Row] = {}
+    groups: dict[tuple, list] = {}
+    for task in batch.tasks:
+        config = validate(task.config, source=f"sweep point {task.id}")
+        try:
+            d = design(config)
+        except DesignError as exc:
+            rows[task.id] = Row(id=task.id, values=task.values, status=DESIGN_FAILED, error=" ".join(str(exc).split()))
+            continue
+        m = loop_matrices(config, d)
+        key = (_group_key(config, m), substeps_for(fastest_mode(m), config.simulation.dt))
+        groups.setdefault(key, []).append((task, config, d))
+    for (_, nsub), members in groups.items():
+        results = simulate_batch([(c, d) for _, c, d in members], substeps=nsub)
+        for (task, config, d), result in zip(members, results):
+            metrics = compute_metrics(result, config=config)
+            if batch.save_traces == "all" or (batch.save_traces == "failed" and result.status != "completed"):
+                write_run(Path(batch.traces_dir) / f"{task.id}.h5", config=config, design=d, result=result,
+                          metrics=metrics)
+            rows[task.id] = Row(id=task.id, values=task.values, status=result.status,
+                                metrics=tuple(metrics.flat().items()))
+    return [rows[t.id] for t in batch.tasks]
+
+
+def _shape(value: Any) -> Any:
+    """A config subtree with numbers blanked: what decides the loop's matrix shapes."""
+    if isinstance(value, dict):
+        return {k: _shape(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_shape(v) for v in value]
+    return 0 if isinstance(value, (int, float)) and not isinstance(value, bool) else value
+
+
+def _structure(config: ExperimentConfig) -> str:
+    """Points with equal structure very likely share one compiled batch (workers regroup exactly)."""
+    data = resolved_dict(config)
+    sim = config.simulation
+    noise = {k: v.sample_time for k, v in config.noise.signals.items()}
+    return json.dumps([_shape(data["controller"]), "observer" in data, data["reference"], sim.dt, sim.duration,
+                       noise], sort_keys=True)
+
+
+def make_batches(points: Iterable[Point], *, workers: int, batch_size: int | None, traces_dir: Path,
+                 save_traces: str) -> list[Batch]:
+    """Group points by structure and cut each group into batches."""
+    groups: dict[str, list[Point]] = {}
+    for p in points:
+        groups.setdefault(_structure(p.config), []).append(p)
+    batches = []
+    for members in groups.values():
+        size = batch_size or max(1, min(MAX_BATCH, math.ceil(len(members) / (4 * workers))))
+        for i in range(0, len(members), size):
+            tasks = tuple(Task(id=p.id, values=p.values, config=resolved_dict(p.config)) for p in members[i:i + size])
+            batches.append(Batch(tasks=tasks, traces_dir=str(traces_dir), save_traces=save_traces))
+    return batches

@@ -1,0 +1,259 @@
+"""Sweep grids: value lists, range forms, product/zip expansion, validated and hashed points.
+
+A grid maps config key paths (``controller.state_weights.x.resonator.gain``) to values.
+Values are a list (YAML) or a string: a comma list parsed as YAML
+(``0.5,0.6`` or ``[-1,-2,-5,-12],[-10,-20,-50,-120]``), ``linspace(a, b, n)``,
+``logspace(a, b, n)`` (``10**a`` to ``10**b``, as numpy) or ``range(start, stop, step)``
+(stop excluded, floats allowed).  Several paths make the Cartesian product (first path
+slowest); ``zip`` pairs them instead.
+
+Every point is the base config with its values applied like ``--set`` overrides and is
+validated on its own; all problems are collected and raised together before anything
+runs.  A point is identified by :func:`config_id`, a hash of its canonical resolved
+config (``name`` and ``sweep`` left out), so ``1`` and ``1.0`` are the same point.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import math
+import re
+from dataclasses import dataclass
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+from .config import ExperimentConfig
+from .loader import ConfigError, Override, apply_override, parse_override, resolved_dict, validate
+
+ID_LENGTH = 12
+MAX_PROBLEMS = 20
+_FORM = re.compile(r"^\s*(linspace|logspace|range)\s*\((.*)\)\s*$", re.IGNORECASE | re.DOTALL)
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One swept key path and its values (in order)."""
+
+    path: tuple[str, ...]
+    values: tuple[Any, ...]
+
+    @property
+    def key(self) -> str:
+        """The dotted path, also the column name in ``metrics.csv``."""
+        return ".".join(self.path)
+
+
+@dataclass(frozen=True)
+class Point:
+    """One validated sweep point.
+
+    Attributes
+    ----------
+    index : position in the expanded grid (0-based)
+    id : :func:`config_id` of ``config``
+    values : ((key, value), ...) in axis order
+    config : the point's validated config (no ``sweep`` section)
+    """
+
+    index: int
+    id: str
+    values: tuple[tuple[str, Any], ...]
+    config: ExperimentConfig
+
+    def label(self) -> str:
+        """``key=value, ...`` for messages."""
+        return ", ".join(f"{k}={format_value(v)}" for k, v in self.values)
+
+
+def _round(value: float) -> float:
+    """Drop float noise from generated values (0.30000000000000004 -> 0.3)."""
+    return float(f"{value:.12g}")
+
+
+def _numbers(text: str, args: str, count: tuple[int, ...]) -> list[float]:
+    parts = [p.strip() for p in args.split(",")]
+    if len(parts) not in count or any(not p for p in parts):
+        want = " or ".join(str(c) for c in count)
+        raise ConfigError([f"{text}: expected {want} comma-separated numbers"])
+    try:
+        return [float(p) for p in parts]
+    except ValueError:
+        raise ConfigError([f"{text}: arguments must be numbers"]) from None
+
+
+def _range_form(text: str, kind: str, args: str) -> list[Any]:
+    if kind == "range":
+        nums = _numbers(text, args, (1, 2, 3))
+        start, stop, step = (0.0, nums[0], 1.0) if len(nums) == 1 else (nums[0], nums[1], nums[2] if len(nums) == 3 else 1.0)
+        if step == 0:
+            raise ConfigError([f"{text}: step must be nonzero"])
+        n = max(0, math.ceil((stop - start) / step - 1e-9))
+        if n == 0:
+            raise ConfigError([f"{text}: gives no values"])
+        values = [start + i * step for i in range(n)]
+        if all(float(v).is_integer() for v in (start, stop, step)):
+            return [int(v) for v in values]
+        return [_round(v) for v in values]
+    a, b, n = _numbers(text, args, (3,))
+    if not n.is_integer() or n < 1:
+        raise ConfigError([f"{text}: the number of values must be a positive integer (got {n:g})"])
+    fn = np.linspace if kind == "linspace" else np.logspace
+    return [_round(float(v)) for v in fn(a, b, int(n))]
+
+
+def parse_values(text: str, *, where: str = "") -> list[Any]:
+    """Expand a values string: a comma list (YAML), ``linspace``, ``logspace`` or ``range``.
+
+    Parameters
+    ----------
+    text : the values, e.g. ``"100,200"``, ``"linspace(100, 800, 16)"``
+    where : prefix for error messages (e.g. ``--grid plant.mass=...``)
+
+    Returns
+    -------
+    values : list, never empty
+
+    Raises
+    ------
+    ConfigError : a malformed form or an empty list
+    """
+    label = where or text
+    match = _FORM.match(text)
+    if match:
+        return _range_form(label, match.group(1).lower(), match.group(2))
+    if not text.strip():
+        raise ConfigError([f"{label}: no values"])
+    try:  # the YAML rules of --set (1e-3 is a number)
+        values = parse_override(f"values=[{text}]").value
+    except ConfigError as exc:
+        detail = exc.problems[0].split(": ", 1)[-1].removeprefix("value is not valid YAML (").removesuffix(")")
+        raise ConfigError([f"{label}: values are not a valid YAML list ({detail})"]) from None
+    return values
+
+
+def parse_grid_option(text: str) -> tuple[str, list[Any]]:
+    """Parse one ``--grid PATH=VALUES`` option into (dotted path, values)."""
+    if "=" not in text:
+        raise ConfigError([f"--grid {text}: expected PATH=VALUES"])
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    return _check_key(key, f"--grid {text}"), parse_values(raw, where=f"--grid {text}")
+
+
+def _check_key(key: str, where: str) -> str:
+    if not key or any(not part for part in key.split(".")):
+        raise ConfigError([f"{where}: empty key in path"])
+    return key
+
+
+def make_axes(grid: Mapping[str, Any], *, extra: Iterable[str] = ()) -> tuple[Axis, ...]:
+    """Axes from a ``sweep.grid`` mapping plus ``--grid`` options (which win on the same path)."""
+    entries: dict[str, list[Any]] = {}
+    for key, spec in grid.items():
+        where = f"sweep.grid.{key}"
+        _check_key(key, where)
+        values = parse_values(spec, where=where) if isinstance(spec, str) else list(spec)
+        if not values:
+            raise ConfigError([f"{where}: no values"])
+        entries[key] = values
+    for text in extra:
+        key, values = parse_grid_option(text)
+        entries[key] = values
+    return tuple(Axis(path=tuple(key.split(".")), values=tuple(values)) for key, values in entries.items())
+
+
+def expand(axes: tuple[Axis, ...], *, zip_: bool = False) -> list[tuple[tuple[str, Any], ...]]:
+    """The grid's combinations, each ((key, value), ...) in axis order.
+
+    Raises
+    ------
+    ConfigError : no axes, or ``zip_`` with axes of different lengths
+    """
+    if not axes:
+        raise ConfigError(["sweep: the grid is empty (give --grid PATH=VALUES or a sweep.grid section)"])
+    keys = [a.key for a in axes]
+    if zip_:
+        lengths = {a.key: len(a.values) for a in axes}
+        if len(set(lengths.values())) != 1:
+            shown = ", ".join(f"{k}: {n}" for k, n in lengths.items())
+            raise ConfigError([f"--zip: every grid path needs the same number of values (got {shown})"])
+        combos = zip(*(a.values for a in axes))
+    else:
+        combos = itertools.product(*(a.values for a in axes))
+    return [tuple(zip(keys, combo)) for combo in combos]
+
+
+def canonical(config: ExperimentConfig) -> dict[str, Any]:
+    """The resolved config that identifies an experiment: ``name`` and ``sweep`` removed."""
+    data = resolved_dict(config)
+    data.pop("name", None)
+    data.pop("sweep", None)
+    return data
+
+
+def config_id(config: ExperimentConfig) -> str:
+    """Stable short hash of :func:`canonical` (sha256 of its sorted JSON)."""
+    text = json.dumps(canonical(config), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:ID_LENGTH]
+
+
+def format_value(value: Any) -> str:
+    """A swept value as it appears in the table and in messages (lists as JSON)."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, float):
+        return repr(value)
+    return json.dumps(value)
+
+
+def build_points(base: ExperimentConfig, combos: list[tuple[tuple[str, Any], ...]]) -> list[Point]:
+    """Apply each combination to ``base`` and validate it; collect every problem.
+
+    ``design_plant.*`` on a base without a design plant starts from a copy of ``plant``
+    (the design plant defaults to the flown one).  Duplicate points (same id) keep the
+    first occurrence.
+
+    Raises
+    ------
+    ConfigError : one line per problem, naming the point and the key
+    """
+    data = resolved_dict(base)
+    data.pop("sweep", None)
+    points: list[Point] = []
+    seen: set[str] = set()
+    problems: list[str] = []
+    total = len(combos)
+    for index, combo in enumerate(combos):
+        overrides = tuple(
+            Override(path=tuple(key.split(".")), value=value, text=f"{key}={format_value(value)}")
+            for key, value in combo
+        )
+        prefix = f"sweep point {index + 1} of {total} ({', '.join(ov.text for ov in overrides)})"
+        try:
+            point_data = copy.deepcopy(data)
+            for ov in overrides:
+                if ov.path[0] == "design_plant" and "design_plant" not in point_data:
+                    point_data["design_plant"] = copy.deepcopy(point_data["plant"])
+                point_data = apply_override(point_data, ov)
+            config = validate(point_data, source=prefix, overrides=overrides)
+        except ConfigError as exc:
+            for line in exc.problems:
+                for ov in overrides:
+                    line = line.removeprefix(f"--set {ov.text}: ")
+                problems.append(line if line.startswith(prefix) else f"{prefix}: {line}")
+            continue
+        pid = config_id(config)
+        if pid in seen:
+            continue
+        seen.add(pid)
+        points.append(Point(index=index, id=pid, values=tuple(combo), config=config))
+    if problems:
+        shown = problems[:MAX_PROBLEMS]
+        if len(problems) > MAX_PROBLEMS:
+            shown.append(f"... and {len(problems) - MAX_PROBLEMS} more problems")
+        raise ConfigError(shown)
+    return points

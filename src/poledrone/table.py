@@ -1,0 +1,173 @@
+"""The sweep table ``metrics.csv``: fixed columns, appended and flushed row by row.
+
+Columns: ``id``, the swept paths, every metric that applies to the sweep's points
+(nested ones dotted, ``observer_rms_error.va``), ``status`` and ``error``.  Cells:
+floats as ``repr`` (exact round trip, ``nan``), lists as JSON, absent values empty.
+
+Rows are written as they finish; each write is flushed and fsynced, so a killed sweep
+keeps every finished row.  A last line cut off by a kill is dropped when the table is
+reopened (:func:`open_table`), and its point runs again.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Iterable
+
+from .config import CircleReference, ExperimentConfig, SetpointReference
+from .grid import format_value
+from .metrics import OBSERVED, Metrics
+
+CIRCLE_METRICS = ("mean_radius_m", "radius_error_pct", "phase_lag_deg")
+SETPOINT_METRICS = ("final_position_error_m", "settling_time_s", "overshoot_pct")
+OBSERVER_METRICS = tuple(f"observer_rms_error.{name}" for name in OBSERVED)
+DESIGN_FAILED = "design_failed"
+
+
+@dataclass(frozen=True)
+class Row:
+    """One finished point.
+
+    Attributes
+    ----------
+    id : point id
+    values : ((swept key, value), ...)
+    status : a run status or ``design_failed``
+    metrics : flattened metrics (empty when the design failed)
+    error : the design error, or None
+    """
+
+    id: str
+    values: tuple[tuple[str, Any], ...]
+    status: str
+    metrics: tuple[tuple[str, Any], ...] = ()
+    error: str | None = None
+
+
+def applicable_metrics(config: ExperimentConfig) -> tuple[str, ...]:
+    """The metric names a run of ``config`` produces (``status`` excluded), in Metrics order."""
+    wanted = set()
+    if isinstance(config.reference, CircleReference):
+        wanted.update(CIRCLE_METRICS)
+    if isinstance(config.reference, SetpointReference):
+        wanted.update(SETPOINT_METRICS)
+    out: list[str] = []
+    for f in fields(Metrics):
+        if f.name == "status":
+            continue
+        if f.name == "observer_rms_error":
+            if config.observer is not None:
+                out.extend(OBSERVER_METRICS)
+        elif f.default is not None or f.name in wanted:
+            out.append(f.name)
+    return tuple(out)
+
+
+def columns(swept: Iterable[str], configs: Iterable[ExperimentConfig]) -> tuple[str, ...]:
+    """Header of a sweep table over ``swept`` paths whose points are ``configs``."""
+    needed: set[str] = set()
+    order: list[str] = []
+    for config in configs:
+        for name in applicable_metrics(config):
+            if name not in needed:
+                needed.add(name)
+                order.append(name)
+    # keep Metrics order even when points differ in which metrics apply
+    rank = {name: i for i, name in enumerate(_all_metrics())}
+    order.sort(key=lambda name: rank[name])
+    return ("id", *swept, *order, "status", "error")
+
+
+def _all_metrics() -> tuple[str, ...]:
+    out: list[str] = []
+    for f in fields(Metrics):
+        if f.name == "observer_rms_error":
+            out.extend(OBSERVER_METRICS)
+        elif f.name != "status":
+            out.append(f.name)
+    return tuple(out)
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    return format_value(value)  # floats as repr: exact, and 'nan' / 'inf' 
+
+
+def format_row(row: Row, header: tuple[str, ...]) -> list[str]:
+    """The row's cells in ``header`` order; a metric without a column is a bug (raises)."""
+    data: dict[str, Any] = {"id": row.id, "status": row.status, "error": row.error}
+    data.update(dict(row.values))
+    for key, value in row.metrics:
+        if key == "status":
+            continue
+        if key not in header:
+            raise RuntimeError(f"metric {key!r} has no column in the sweep table")
+        data[key] = value
+    return [_cell(data.get(name)) for name in header]
+
+
+def read_rows(path: Path) -> tuple[tuple[str, ...], list[dict[str, str]]]:
+    """Header and rows (cells as strings) of a table; a cut-off last line is ignored."""
+    text = path.read_text(encoding="utf-8")
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    reader = csv.reader(io.StringIO(text))
+    rows = list(reader)
+    if not rows:
+        return (), []
+    header = tuple(rows[0])
+    return header, [dict(zip(header, cells)) for cells in rows[1:] if len(cells) == len(header)]
+
+
+class Table:
+    """An open ``metrics.csv`` for appending (use as a context manager).
+
+    Parameters
+    ----------
+    path : the table
+    header : the columns; an existing table must have exactly these
+    """
+
+    def __init__(self, path: Path, header: tuple[str, ...]):
+        self.path = path
+        self.header = header
+        self._file = None
+
+    def __enter__(self) -> "Table":
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        existing = self.path.exists() and self.path.stat().st_size > 0
+        if existing:
+            _drop_partial_line(self.path)
+        self._file = open(self.path, "a", encoding="utf-8", newline="")
+        if not existing:
+            self._write([list(self.header)])
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def append(self, rows: list[Row]) -> None:
+        """Write ``rows`` in one write, then flush and fsync."""
+        self._write([format_row(row, self.header) for row in rows])
+
+    def _write(self, cells: list[list[str]]) -> None:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerows(cells)
+        self._file.write(buf.getvalue())
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+
+def _drop_partial_line(path: Path) -> None:
+    """Truncate a table to its last complete line (a kill can cut the last write)."""
+    with open(path, "rb+") as f:
+        data = f.read()
+        if data and not data.endswith(b"\n"):
+            f.truncate(data.rfind(b"\n") + 1)

@@ -1,0 +1,376 @@
+"""Sweeps: grid forms, product/zip, validated and hashed points, the batched path against
+single runs, the table (append, resume, cut-off lines), Ctrl-C, traces, the CLI, the local
+pool and a Dask cluster.  Durations are short to keep the suite fast."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from conftest import CONFIGS, short
+from poledrone.cli import app
+from poledrone.design import design
+from poledrone.experiment import run_experiment
+from poledrone.grid import config_id, parse_values
+from poledrone.loader import ConfigError, load_config
+from poledrone.simulate import fastest_mode, loop_matrices, substeps_for
+from poledrone.sweep import SweepError, SweepInterrupted, plan_sweep, run_sweep
+from poledrone.table import applicable_metrics, read_rows
+
+runner = CliRunner()
+GAIN_X = "controller.state_weights.x.resonator.gain"
+GAIN_Y = "controller.state_weights.y.resonator.gain"
+
+
+class Quiet:
+    """A reporter that prints nothing; optionally interrupts after ``stop_after`` points."""
+
+    def __init__(self, stop_after: int | None = None):
+        self.stop_after, self.n = stop_after, 0
+
+    def start(self, *, name, total, skipped):
+        self.total, self.skipped = total, skipped
+
+    def done(self, rows):
+        self.n += len(rows)
+        if self.stop_after is not None and self.n >= self.stop_after:
+            raise KeyboardInterrupt
+
+    def stop(self):
+        pass
+
+
+def sweep(config, out, **kw):
+    kw.setdefault("workers", 1)
+    kw.setdefault("reporter", Quiet())
+    return run_sweep(config, out=out, **kw)
+
+
+def table(out: Path) -> dict[str, dict[str, str]]:
+    header, rows = read_rows(out / "metrics.csv")
+    return {r["id"]: r for r in rows}
+
+
+def invoke(*args):
+    result = runner.invoke(app, [str(a) for a in args])
+    assert "Traceback" not in result.output
+    return result
+
+
+# --------------------------------------------------------------------------- grid forms
+@pytest.mark.parametrize("text, values", [
+    ("1,2,3", [1, 2, 3]),
+    ("0.5", [0.5]),
+    ("1e-3, 2.5e-3", [1e-3, 2.5e-3]),
+    ("[-1,-2,-5,-12],[-10,-20,-50,-120]", [[-1, -2, -5, -12], [-10, -20, -50, -120]]),
+    ("state, observer", ["state", "observer"]),
+    ("linspace(0, 1, 5)", [0.0, 0.25, 0.5, 0.75, 1.0]),
+    ("linspace(100, 1600, 16)", [100.0 * k for k in range(1, 17)]),
+    ("logspace(0, 2, 3)", [1.0, 10.0, 100.0]),
+    ("range(1, 4)", [1, 2, 3]),
+    ("range(3)", [0, 1, 2]),
+    ("range(10, 0, -4)", [10, 6, 2]),
+    ("range(0, 1, 0.25)", [0.0, 0.25, 0.5, 0.75]),
+    ("range(0.1, 0.4, 0.1)", [0.1, 0.2, 0.3]),
+])
+def test_value_forms(text, values):
+    got = parse_values(text)
+    assert got == values
+    assert all(type(g) is type(v) for g, v in zip(got, values))
+
+
+@pytest.mark.parametrize("text, words", [
+    ("linspace(0, 1)", "expected 3"),
+    ("linspace(0, 1, 2.5)", "positive integer"),
+    ("logspace(a, b, 3)", "numbers"),
+    ("range(0, 1, 0)", "nonzero"),
+    ("range(1, 0)", "no values"),
+    ("", "no values"),
+    ("[1, 2", "YAML"),
+])
+def test_bad_value_forms(text, words):
+    with pytest.raises(ConfigError) as err:
+        parse_values(text, where=f"--grid plant.mass={text}")
+    assert words in err.value.problems[0] and err.value.problems[0].startswith("--grid plant.mass=")
+
+
+def test_product_expansion_first_path_slowest():
+    plan = plan_sweep(short(), grid=["plant.mass=0.5,0.6", "plant.pole_length=0.8,1.0,1.2"])
+    assert [dict(p.values) for p in plan.points] == [
+        {"plant.mass": m, "plant.pole_length": L} for m in (0.5, 0.6) for L in (0.8, 1.0, 1.2)]
+    assert [(p.config.plant.mass, p.config.plant.pole_length) for p in plan.points] == [
+        (m, L) for m in (0.5, 0.6) for L in (0.8, 1.0, 1.2)]
+    assert len({p.id for p in plan.points}) == 6
+    assert plan.header[:3] == ("id", "plant.mass", "plant.pole_length") and plan.header[-2:] == ("status", "error")
+
+
+def test_zip_expansion_pairs_values_and_needs_equal_lengths():
+    plan = plan_sweep(short(), grid=[f"{GAIN_X}=range(100, 400, 100)", f"{GAIN_Y}=linspace(100, 300, 3)"], zip_=True)
+    assert [(p.config.controller.state_weights["x"].resonator.gain,
+             p.config.controller.state_weights["y"].resonator.gain) for p in plan.points] == [
+        (100.0, 100.0), (200.0, 200.0), (300.0, 300.0)]
+    with pytest.raises(ConfigError) as err:
+        plan_sweep(short(), grid=["plant.mass=0.5,0.6", "plant.pole_length=0.8,1.0,1.2"], zip_=True)
+    assert "--zip" in err.value.problems[0] and "plant.mass: 2" in err.value.problems[0]
+
+
+def test_sweep_section_is_the_grid_and_grid_options_win(tmp_path):
+    cfg = tmp_path / "s.yaml"
+    cfg.write_text("simulation: {duration: 0.5}\n"
+                   "sweep:\n  zip: true\n  grid:\n    plant.mass: [0.5, 0.6]\n    plant.pole_length: range(1, 3)\n")
+    config = load_config(cfg)
+    plan = plan_sweep(config)
+    assert plan.zip and [dict(p.values) for p in plan.points] == [
+        {"plant.mass": 0.5, "plant.pole_length": 1}, {"plant.mass": 0.6, "plant.pole_length": 2}]
+    assert all(p.config.sweep is None for p in plan.points)
+    plan = plan_sweep(config, grid=["plant.mass=0.7,0.8"])
+    assert [p.config.plant.mass for p in plan.points] == [0.7, 0.8]
+
+
+def test_point_id_is_a_hash_of_the_canonical_config():
+    a = plan_sweep(short(), grid=["plant.mass=1,1.0,2"])
+    assert len(a.points) == 2  # 1 and 1.0 are one point
+    b = plan_sweep(short({"name": "other"}), grid=["plant.mass=1.0"])
+    assert a.points[0].id == b.points[0].id == config_id(a.points[0].config)
+    assert a.points[0].id != a.points[1].id
+    assert a.points[0].id != config_id(short())
+
+
+def test_design_plant_path_starts_from_the_flown_plant():
+    base = short({"plant": {"mass": 0.6, "pole_length": 0.9}})
+    plan = plan_sweep(base, grid=["design_plant.mass=0.5,0.7"])
+    for p, m in zip(plan.points, (0.5, 0.7)):
+        assert p.config.plant.mass == 0.6 and p.config.design_plant.mass == m
+        assert p.config.design_plant.pole_length == 0.9
+
+
+def test_bad_point_fails_whole_sweep_before_running(tmp_path):
+    out = tmp_path / "s"
+    r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=0.5,-1,0", "--grid", "plant.pole_length=1",
+               "--out", out, "--set", "simulation.duration=0.5")
+    assert r.exit_code == 2, r.output
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 2
+    assert lines[0].startswith("sweep point 2 of 3 (plant.mass=-1, plant.pole_length=1): plant.mass: must be > 0")
+    assert lines[1].startswith("sweep point 3 of 3 (plant.mass=0, plant.pole_length=1): plant.mass:")
+    assert not out.exists()
+    r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.bogus=1", "--out", out)
+    assert r.exit_code == 2 and "plant.bogus: unknown key" in r.stderr
+
+
+# --------------------------------------------------------------------------- running
+def test_design_failed_row_and_the_sweep_goes_on(tmp_path):
+    r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", f"{GAIN_X}=0,500", "--out", tmp_path / "s",
+               "--set", "simulation.duration=0.5", "--workers", "1")
+    assert r.exit_code == 0, r.output
+    rows = list(table(tmp_path / "s").values())
+    failed = [row for row in rows if row["status"] == "design_failed"]
+    assert len(failed) == 1 and failed[0][GAIN_X] == "0"
+    assert "not detectable" in failed[0]["error"] and failed[0]["rms_position_error_m"] == ""
+    ok = [row for row in rows if row["status"] == "completed"]
+    assert len(ok) == 1 and ok[0]["error"] == "" and float(ok[0]["rms_position_error_m"]) > 0
+    assert "status: completed 1, design_failed 1" in r.stdout
+
+
+def _check_rows_match_single_runs(plan, rows):
+    for p in plan.points:
+        row = rows[p.id]
+        single = run_experiment(p.config, write=False).metrics.flat()
+        assert row["status"] == single["status"]
+        assert set(single) - {"status"} == set(applicable_metrics(p.config))
+        for key, value in single.items():
+            if key == "status":
+                continue
+            got = float(row[key])
+            assert (math.isnan(got) and math.isnan(value)) or abs(got - value) <= 1e-9 * max(1.0, abs(value)), key
+
+
+def test_batched_sweep_rows_equal_single_runs(tmp_path):
+    # at dt = 4 ms the input filters' pole_tau 1.5 ms needs 2 RK4 substeps and 3 ms needs 3:
+    # same shapes, one batch, and each point must keep its own integration
+    lead = [f"controller.input_weights.{u}.lead.pole_tau=0.0015,0.0015,0.003,0.003"
+            for u in ("thrust", "tau_x", "tau_y", "tau_z")]
+    grid = [*lead, f"{GAIN_X}=300,600,300,600"]
+    base = short({"simulation": {"dt": 0.004}}, duration=1.0)
+    plan = plan_sweep(base, grid=grid, zip_=True)
+    subs = [substeps_for(fastest_mode(loop_matrices(p.config, design(p.config))), p.config.simulation.dt)
+            for p in plan.points]
+    assert subs == [2, 2, 3, 3]
+    sweep(base, tmp_path / "a", grid=grid, zip_=True, batch_size=4)
+    _check_rows_match_single_runs(plan, table(tmp_path / "a"))
+
+
+def test_batched_sweep_with_observer_and_noise_equals_single_runs(tmp_path):
+    base = load_config(CONFIGS / "sweeps" / "observer_poles.yaml", overrides=["simulation.duration=1.0",
+                                                                              "simulation.metrics_from=0.5"])
+    grid = ["observer.poles=[-1,-2,-5,-12],[-10,-20,-50,-120],[[-5,5],[-5,-5],-20,-40]", "noise.seed=1,2"]
+    plan = plan_sweep(base, grid=grid)
+    assert len(plan.points) == 6
+    sweep(base, tmp_path / "o", grid=grid, batch_size=6)
+    rows = table(tmp_path / "o")
+    _check_rows_match_single_runs(plan, rows)
+    assert len({rows[p.id]["observer_rms_error.va"] for p in plan.points}) == 6
+
+
+def test_resume_after_an_interrupted_sweep(tmp_path):
+    base = short(duration=0.5)
+    grid = [f"{GAIN_X}=linspace(200, 700, 6)"]
+    with pytest.raises(SweepInterrupted) as err:
+        sweep(base, tmp_path / "s", grid=grid, batch_size=2, reporter=Quiet(stop_after=2))
+    assert "2 of 6 points" in str(err.value)
+    text = (tmp_path / "s" / "metrics.csv").read_text()
+    assert text.endswith("\n") and len(text.splitlines()) == 3  # header + the finished batch
+    first = table(tmp_path / "s")
+    with pytest.raises(SweepError):
+        sweep(base, tmp_path / "empty", grid=grid, resume=True)
+    reporter = Quiet()
+    outcome = sweep(base, tmp_path / "s", grid=grid, resume=True, reporter=reporter)
+    assert (outcome.ran, outcome.skipped, reporter.total, reporter.skipped) == (4, 2, 4, 2)
+    resumed = table(tmp_path / "s")
+    assert len(resumed) == 6 and all(resumed[k] == v for k, v in first.items())
+    sweep(base, tmp_path / "ref", grid=grid)
+    assert resumed == table(tmp_path / "ref")  # same rows as an uninterrupted sweep
+    again = sweep(base, tmp_path / "s", grid=grid)  # running again into the folder: nothing to do
+    assert (again.ran, again.skipped, len(again.rows)) == (0, 6, 6)
+
+
+def test_cut_off_last_line_is_dropped_and_rerun(tmp_path):
+    base = short(duration=0.5)
+    grid = ["plant.mass=0.5,0.6,0.7"]
+    sweep(base, tmp_path / "s", grid=grid)
+    path = tmp_path / "s" / "metrics.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines[:-1]) + lines[-1][:25])  # a kill in the middle of the last write
+    outcome = sweep(base, tmp_path / "s", grid=grid)
+    assert (outcome.ran, outcome.skipped) == (1, 2)
+    assert path.read_text().count("\n") == 4 and path.read_text().endswith("\n")
+
+
+def test_ctrl_c_exits_130_and_keeps_the_table(tmp_path):
+    out = tmp_path / "s"
+    args = [sys.executable, "-m", "poledrone", "sweep", str(CONFIGS / "circle.yaml"),
+            "--grid", f"{GAIN_X}=linspace(200, 800, 40)", "--set", "simulation.duration=3.0",
+            "--workers", "1", "--batch-size", "1", "--out", str(out)]
+    proc = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    path = out / "metrics.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if path.exists() and path.read_text().count("\n") >= 2:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    t0 = time.monotonic()
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, (stdout, stderr)
+    assert time.monotonic() - t0 < 10
+    assert "interrupted:" in stderr and "Traceback" not in stderr
+    header, rows = read_rows(path)
+    text = path.read_text()
+    assert text.endswith("\n") and len(text.splitlines()) == len(rows) + 1
+    assert 1 <= len(rows) < 40 and all(r["status"] == "completed" for r in rows)
+    base = load_config(CONFIGS / "circle.yaml", overrides=["simulation.duration=3.0"])
+    outcome = sweep(base, out, grid=[f"{GAIN_X}=linspace(200, 800, 40)"], resume=True)
+    assert outcome.skipped == len(rows) and outcome.ran == 40 - len(rows)
+
+
+def test_folder_of_another_base_config_is_refused(tmp_path):
+    args = ["sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=0.5", "--out", tmp_path / "s", "--workers", "1",
+            "--set", "simulation.duration=0.5"]
+    assert invoke(*args).exit_code == 0
+    r = invoke(*args, "--set", "plant.pole_length=0.9")
+    assert r.exit_code == 2 and "holds another sweep" in r.stderr and "base config differs" in r.stderr
+    r = invoke(*args[:2], "--grid", "plant.pole_length=1.0", *args[4:])
+    assert r.exit_code == 2 and "columns differ" in r.stderr
+    r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=0.5", "--out", tmp_path / "none", "--resume")
+    assert r.exit_code == 2 and "no sweep to resume" in r.stderr
+
+
+def test_save_traces_none_failed_all(tmp_path):
+    base = short(duration=0.5)
+    grid = ["simulation.initial_state.a=0.0,0.95"]  # a = 0.95 m: 72 deg, past the 60-deg limit at once
+    for mode, expected in (("none", set()), ("failed", {"pole_dropped"}), ("all", {"pole_dropped", "completed"})):
+        out = tmp_path / mode
+        sweep(base, out, grid=grid, save_traces=mode)
+        rows = table(out)
+        assert {r["status"] for r in rows.values()} == {"pole_dropped", "completed"}
+        files = {p.stem for p in out.glob("*.h5")}
+        assert files == {k for k, r in rows.items() if r["status"] in expected}
+    with pytest.raises(ConfigError):
+        sweep(base, tmp_path / "bad", grid=grid, save_traces="some")
+
+
+def test_cli_lines_per_point_summary_and_saved_spec(tmp_path):
+    out = tmp_path / "s"
+    r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=0.5,0.55,0.6", "--out", out,
+               "--workers", "1", "--set", "simulation.duration=0.5", "--rank-by", "max_tilt_deg")
+    assert r.exit_code == 0, r.output
+    lines = r.stdout.splitlines()
+    assert lines[0] == "sweep circle: 3 points to run (0 already in the table)"
+    assert [l.split()[0] for l in lines[1:4]] == ["[1/3]", "[2/3]", "[3/3]"]
+    assert "status: completed 3" in r.stdout and "top 3 by max_tilt_deg:" in r.stdout
+    spec = yaml.safe_load((out / "sweep.yaml").read_text())
+    assert spec["sweep"] == {"grid": {"plant.mass": [0.5, 0.55, 0.6]}, "zip": False}
+    assert spec["simulation"]["duration"] == 0.5 and load_config(out / "sweep.yaml")
+    r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=0.5", "--out", out, "--rank-by", "bogus")
+    assert r.exit_code == 2 and "--rank-by bogus: not a metric" in r.stderr
+
+
+def test_local_pool_gives_the_in_process_rows(tmp_path):
+    base = short(duration=0.5)
+    grid = [f"{GAIN_X}=300,500,700", "plant.mass=0.5,0.6"]
+    sweep(base, tmp_path / "one", grid=grid)
+    outcome = sweep(base, tmp_path / "two", grid=grid, workers=2, batch_size=2)
+    assert outcome.ran == 6 and table(tmp_path / "two") == table(tmp_path / "one")
+
+
+def test_dask_cluster_sweep_resume_and_interrupt(tmp_path, monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    monkeypatch.setattr("poledrone.runners.CONNECT_TIMEOUT_S", 1.0)
+    base = short(duration=0.5)
+    grid = ["plant.mass=0.5,0.55,0.6,0.65"]
+    sweep(base, tmp_path / "here", grid=grid)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, host="127.0.0.1",
+                                  protocol="tcp", dashboard_address=None) as cluster:
+        address = cluster.scheduler_address
+        assert address.startswith("tcp://127.0.0.1:")
+        with pytest.raises(SweepInterrupted):
+            sweep(base, tmp_path / "dask", grid=grid, scheduler=address, batch_size=1, reporter=Quiet(stop_after=1))
+        done = table(tmp_path / "dask")
+        assert 1 <= len(done) < 4
+        outcome = sweep(base, tmp_path / "dask", grid=grid, scheduler=address, batch_size=1)
+        assert outcome.skipped == len(done) and outcome.ran == 4 - len(done)
+    assert table(tmp_path / "dask") == table(tmp_path / "here")
+    with pytest.raises(SweepError) as err:
+        sweep(base, tmp_path / "x", grid=grid, scheduler="tcp://127.0.0.1:9")
+    assert "cannot connect" in err.value.problems[0]
+
+
+# --------------------------------------------------------------------------- shipped sweeps
+def test_shipped_sweep_configs():
+    notch = plan_sweep(load_config(CONFIGS / "sweeps" / "notch_gain.yaml"))
+    assert notch.zip and len(notch.points) >= 16 and notch.base.reference.kind == "circle"
+    for p in notch.points:
+        w = p.config.controller.state_weights
+        assert w["x"].resonator.gain == w["y"].resonator.gain
+    obs = plan_sweep(load_config(CONFIGS / "sweeps" / "observer_poles.yaml"))
+    assert obs.base.reference.kind == "setpoint" and set(obs.base.noise.signals) == {"a", "b"}
+    assert [a.key for a in obs.axes] == ["observer.poles"] and len(obs.points) >= 4
+    assert "observer_rms_error.va" in obs.metric_columns
+
+
+def test_default_output_folder_is_results_sweeps_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=0.5", "--workers", "1",
+               "--set", "simulation.duration=0.5")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "results" / "sweeps" / "circle" / "metrics.csv").exists()
+    assert os.path.exists(tmp_path / "results" / "sweeps" / "circle" / "sweep.yaml")
