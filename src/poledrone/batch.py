@@ -12,9 +12,11 @@ to a process pool or a Dask worker.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import signal
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
@@ -54,9 +56,53 @@ def warm() -> None:
     simulate(config, design(config))
 
 
+def _openblas() -> list[tuple[ctypes.CDLL, str]]:
+    """(library, symbol prefix) of every OpenBLAS loaded in this process (numpy's and scipy's)."""
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as f:
+            paths = sorted({line.split()[-1] for line in f if "openblas" in line.lower() and "/" in line})
+    except OSError:  # not Linux: leave the BLAS alone
+        return []
+    found = []
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for prefix in ("openblas", "scipy_openblas"):
+            for suffix in ("", "64_"):
+                if hasattr(lib, f"{prefix}_set_num_threads{suffix}") and hasattr(lib, f"{prefix}_get_num_threads{suffix}"):
+                    found.append((lib, f"{prefix}_%s_num_threads{suffix}"))
+                    break
+            else:
+                continue
+            break
+    return found
+
+
+@contextmanager
+def blas_threads(n: int):
+    """Limit OpenBLAS to ``n`` threads inside the block (restored after; best effort).
+
+    The matrices of a design are tiny: extra BLAS threads only spin and, with one
+    process per core, steal the cores from the other workers (a 2-core sweep ran 1.7x
+    slower with them).  Forked workers inherit the limit.
+    """
+    libs = _openblas()
+    before = [getattr(lib, name % "get")() for lib, name in libs]
+    for lib, name in libs:
+        getattr(lib, name % "set")(n)
+    try:
+        yield
+    finally:
+        for (lib, name), count in zip(libs, before):
+            getattr(lib, name % "set")(count)
+
+
 def init_worker() -> None:
-    """Pool initializer: leave Ctrl-C to the parent, then warm up."""
+    """Pool initializer: leave Ctrl-C to the parent, one BLAS thread, then warm up."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and terminates us
+    blas_threads(1).__enter__()  # a pool worker keeps it for life
     warm()
 
 

@@ -29,7 +29,7 @@ from typing import Sequence
 
 import yaml
 
-from .batch import make_batches
+from .batch import blas_threads, make_batches
 from .config import ExperimentConfig, SweepConfig
 from .grid import Axis, Point, build_points, config_id, expand, make_axes
 from .loader import ConfigError, resolved_dict, validate
@@ -266,6 +266,7 @@ def run_sweep(
     finished = 0
     t0 = time.perf_counter()
     with ExitStack() as stack:
+        stack.enter_context(blas_threads(1))  # tiny matrices: extra BLAS threads only steal cores (restored after)
         runner = stack.enter_context(DaskCluster(scheduler)) if scheduler else None
         if runner is not None and workers is None:
             slots = runner.slots()
