@@ -426,3 +426,23 @@ def test_config_from_dict_matches_file(tmp_path):
     with pytest.raises(ConfigError) as info:
         config_from_dict({"plant": {"mass": -1.0}})
     assert info.value.problems[0].startswith("<config>: plant.mass: ")
+
+
+@pytest.mark.parametrize("overrides, key, text", [
+    (["observer.poles=[-5, -5, -5, -10]"], "observer.poles", "repeated more than twice"),
+    (["simulation.initial_state={a: 0.9}"], "simulation.initial_state.a", "past pole_limit_deg"),
+    (["simulation.initial_state={x: 20}"], "simulation.initial_state.x", "outside simulation.bounds.x"),
+    (["simulation.initial_state={pitch: 1.6}"], "simulation.initial_state.pitch", "pi/2"),
+    (["simulation.duration=1e7"], "simulation.duration", "at most"),
+    (["simulation.duration=0.0015"], "simulation.duration", "whole number of dt"),
+    (["noise.signals.a={psd: 1e-4, sample_time: 1e-6}"], "noise.signals.a.sample_time", ">= simulation.dt"),
+    (["name=../../etc/x"], "name", "letters, digits"),
+])
+def test_inputs_that_cannot_run_are_config_errors(overrides, key, text):
+    from poledrone.loader import config_from_dict
+
+    with pytest.raises(ConfigError) as info:
+        config_from_dict({"observer": {"poles": [-1.0, -2.0, -5.0, -12.0]}}, overrides=overrides)
+    assert len(info.value.problems) == 1
+    line = info.value.problems[0]
+    assert line.startswith(f"--set {overrides[-1]}: {key}: ") and text in line, line

@@ -168,3 +168,10 @@ def test_metric_names_are_the_contract(kind):
     extra = ({"mean_radius_m", "radius_error_pct", "phase_lag_deg"} if kind == "circle"
              else {"final_position_error_m", "settling_time_s", "overshoot_pct"})
     assert set(m.as_dict()) == common | extra
+
+
+def test_settling_time_is_nan_when_never_settled():
+    x = np.zeros((T.size, 16))
+    x[:, [0, 2, 4]] = (0.5 * T / 10)[:, None]  # halfway at the end
+    m = compute_metrics(trace(states=x, reference=np.ones((T.size, 3))), config=cfg(SETPOINT))
+    assert math.isnan(m.settling_time_s)

@@ -143,3 +143,41 @@ def test_initial_state_by_name():
     r = run({"simulation": {"initial_state": {"a": 0.05, "z": 0.3}}, "reference": {"kind": "setpoint"}},
             duration=0.5).result
     assert r.states[0, IDX["a"]] == 0.05 and r.states[0, IDX["z"]] == 0.3
+
+
+def test_batched_members_keep_their_own_bounds():
+    free = short(duration=3.0)
+    boxed = short({"simulation": {"duration": 3.0, "bounds": {"x": [-0.1, 0.1]}}})
+    batch = simulate_batch([(free, design(free)), (boxed, design(boxed))])
+    assert [r.status for r in batch] == ["completed", "out_of_bounds"]
+
+
+def test_noise_is_held_over_each_rk4_step(monkeypatch):
+    """The step from t_k to t_k+1 sees only sample k: changing sample j leaves the trace up to t_j unchanged."""
+    import poledrone.simulate as sim
+    from poledrone.noise import NoiseSchedule, noise_schedule
+
+    data = {"observer": OBSERVER, "noise": {"seed": 1, "signals": {"a": {"std": 0.01}}}}
+    config = short(data, duration=0.1)
+    d = design(config)
+    base = simulate(config, d)
+    j = 50
+
+    def bumped(noise, *, duration, dt):
+        s = noise_schedule(noise, duration=duration, dt=dt)
+        values = s.values.copy()
+        values[j] += 1.0
+        return NoiseSchedule(channels=s.channels, sample_times=s.sample_times, std=s.std, values=values)
+
+    monkeypatch.setattr(sim, "noise_schedule", bumped)
+    other = simulate(config, d)
+    assert_array_equal(other.estimates[: j + 1], base.estimates[: j + 1])
+    assert not np.array_equal(other.estimates[j + 1], base.estimates[j + 1])
+
+
+def test_too_stiff_loop_is_refused_with_a_reason():
+    from poledrone.simulate import SimulationError
+
+    c = short({"observer": {"poles": [-1e9, -2e9, -5.0, -12.0]}}, duration=0.5)
+    with pytest.raises(SimulationError, match="substeps"):
+        simulate(c, design(c))

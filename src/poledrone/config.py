@@ -35,6 +35,7 @@ StateName = Literal[
     "a", "va", "b", "vb",
 ]
 InputName = Literal["thrust", "tau_x", "tau_y", "tau_z"]
+MAX_STEPS = 2_000_000  # logged steps per run: 2000 s at 1 ms, ~0.7 GB of traces
 
 Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 Positive = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0)]
@@ -278,8 +279,11 @@ class ObserverConfig(Strict):
     @field_validator("poles")
     @classmethod
     def _check_poles(cls, poles: list[Any]) -> list[Any]:
-        values = [complex(p[0], p[1]) if isinstance(p, tuple) else complex(p) for p in poles]
+        values = [_as_complex(p) for p in poles]
         for v in values:
+            if sum(abs(w - v) <= 1e-12 * max(1.0, abs(v)) for w in values) > 2:
+                raise ValueError(f"pole {_fmt_complex(v)} is repeated more than twice: with two measurements "
+                                 "(a, b) a pole can be placed at most twice")
             if v.real >= 0:
                 raise ValueError(f"every observer pole needs a negative real part (got {_fmt_complex(v)})")
         unmatched = [v for v in values if v.imag != 0]
@@ -294,7 +298,11 @@ class ObserverConfig(Strict):
 
     def pole_values(self) -> tuple[complex, ...]:
         """The requested poles as complex numbers, in config order."""
-        return tuple(complex(p[0], p[1]) if isinstance(p, tuple) else complex(p) for p in self.poles)
+        return tuple(_as_complex(p) for p in self.poles)
+
+
+def _as_complex(p: Any) -> complex:
+    return complex(p[0], p[1]) if isinstance(p, tuple) else complex(p)
 
 
 def _fmt_complex(v: complex) -> str:
@@ -367,6 +375,11 @@ class SimulationConfig(Strict):
     def _consistent(self) -> "SimulationConfig":
         if self.duration < self.dt:
             raise ValueError(f"duration: must be >= dt (got duration={self.duration}, dt={self.dt})")
+        steps = self.duration / self.dt
+        if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+            raise ValueError(f"duration: must be a whole number of dt steps (got {self.duration} / {self.dt} = {steps:.6g})")
+        if steps > MAX_STEPS:
+            raise ValueError(f"duration: at most {MAX_STEPS} steps of dt (got {steps:.3g}); raise dt or shorten the run")
         if self.metrics_from is not None and self.metrics_from >= self.duration:
             raise ValueError(f"metrics_from: must be < duration (got {self.metrics_from})")
         for name, (lo, hi) in self.bounds.items():
@@ -382,7 +395,7 @@ class SimulationConfig(Strict):
     @property
     def n_steps(self) -> int:
         """Number of logged steps of length dt."""
-        return int(math.floor(self.duration / self.dt + 1e-9))
+        return int(round(self.duration / self.dt))
 
 
 # --------------------------------------------------------------------------- sweep
@@ -397,7 +410,7 @@ class SweepConfig(Strict):
 class ExperimentConfig(Strict):
     """One experiment: plant, controller, observer, reference, noise and simulation."""
 
-    name: str = "experiment"
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", max_length=128)] = "experiment"
     plant: PlantConfig = Field(default_factory=PlantConfig)
     design_plant: PlantConfig | None = None
     controller: ControllerConfig = Field(default_factory=FSLQRConfig)
@@ -408,9 +421,30 @@ class ExperimentConfig(Strict):
     sweep: SweepConfig | None = None
 
     @model_validator(mode="after")
-    def _observer_needed(self) -> "ExperimentConfig":
+    def _consistent(self) -> "ExperimentConfig":
+        # messages start with the key they concern, relative to the top level
         if self.controller.feedback == "observer" and self.observer is None:
-            raise ValueError("controller.feedback: 'observer' needs an observer section")  # key-relative
+            raise ValueError("controller.feedback: 'observer' needs an observer section")
+        sim = self.simulation
+        for name, signal in self.noise.signals.items():
+            if signal.sample_time is not None and signal.sample_time < sim.dt * (1 - 1e-9):
+                raise ValueError(f"noise.signals.{name}.sample_time: must be >= simulation.dt = {sim.dt} "
+                                 f"(got {signal.sample_time})")
+        init = sim.initial_state
+        for angle in ("roll", "pitch"):
+            if abs(init.get(angle, 0.0)) >= math.pi / 2:
+                raise ValueError(f"simulation.initial_state.{angle}: must be within (-pi/2, pi/2) rad "
+                                 f"(got {init[angle]})")
+        offset = math.hypot(init.get("a", 0.0), init.get("b", 0.0))
+        limit = self.plant.pole_length * math.sin(math.radians(sim.pole_limit_deg))
+        if offset >= limit:
+            key = "a" if "a" in init else "b"
+            raise ValueError(f"simulation.initial_state.{key}: the pole starts past pole_limit_deg "
+                             f"(sqrt(a^2 + b^2) = {offset:g} m >= L sin(limit) = {limit:g} m)")
+        for name, (lo, hi) in sim.bounds.items():
+            if not lo <= init.get(name, 0.0) <= hi:
+                raise ValueError(f"simulation.initial_state.{name}: starts outside simulation.bounds.{name} "
+                                 f"[{lo}, {hi}] (got {init.get(name, 0.0)})")
         return self
 
     @property

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from .analysis import RankReport, controllability, observability, unreachable_unstable_modes
 from .config import INPUT_NAMES, STATE_NAMES, ExperimentConfig, FSLQRConfig, LQRConfig
@@ -221,9 +222,8 @@ def design_observer(linear: LinearModel, poles: tuple[complex, ...]) -> Observer
     except Exception as exc:
         raise DesignError(f"observer pole placement failed ({' '.join(str(exc).split())})") from None
     achieved = np.linalg.eigvals(A_p + H @ C_p)
-    order = [int(np.argmin(np.abs(achieved - p))) for p in requested]
-    if len(set(order)) == len(order):
-        achieved = achieved[order]
+    _, order = linear_sum_assignment(np.abs(requested[:, None] - achieved[None, :]))
+    achieved = achieved[order]
     return ObserverDesign(A_p=A_p, B_p=B_p, C_p=C_p, H=H, requested_poles=requested,
                           achieved_poles=achieved, observability=obs)
 

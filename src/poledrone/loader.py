@@ -184,6 +184,8 @@ def _message(err: dict) -> str:
         return f"needs {'at least' if kind == 'too_short' else 'at most'} {ctx.get('min_length', ctx.get('max_length'))} items (got {ctx.get('actual_length')})"
     if kind == "value_error":
         return str(err["msg"]).removeprefix("Value error, ")
+    if kind == "string_pattern_mismatch":
+        return f"must be letters, digits, '_', '.' or '-', starting with a letter or digit (got {shown})"
     if kind == "string_type":
         return f"must be a string (got {shown})"
     if kind == "bool_type":

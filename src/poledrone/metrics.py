@@ -23,7 +23,11 @@ OBSERVED = ("a", "va", "b", "vb")
 
 @dataclass(frozen=True)
 class Metrics:
-    """Summary of one run (angles in degrees, lengths in m, thrust in N, torque in N m)."""
+    """Summary of one run (angles in degrees, lengths in m, thrust in N, torque in N m).
+
+    ``control_energy`` is int |du|^2 dt over the four inputs as they are (N^2 s for thrust,
+    N^2 m^2 s for the torques, summed): a relative measure between designs, not a physical energy.
+    """
 
     status: str
     end_time_s: float
@@ -113,7 +117,7 @@ def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
         dx, dy = pos[win, 0] - cx, pos[win, 1] - cy
         rx, ry = result.reference[win, 0] - cx, result.reference[win, 1] - cy
         radius = np.hypot(dx, dy)
-        lag = _wrap_deg(np.arctan2(rx, ry) - np.arctan2(dx, dy)) * (1.0 if ref.omega >= 0 else -1.0)
+        lag = _wrap_deg(np.arctan2(rx, ry) - np.arctan2(dx, dy))
         mean_r = float(np.mean(radius)) if radius.size else nan
         fields.update(
             mean_radius_m=mean_r,
@@ -125,7 +129,12 @@ def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
         step = target - pos[0]
         d0 = float(np.linalg.norm(step))
         outside = np.nonzero(err_norm > SETTLING_FRACTION * d0)[0]
-        settle = float(t[outside[-1]]) if outside.size else 0.0
+        if not outside.size:
+            settle = 0.0
+        elif outside[-1] == t.size - 1:
+            settle = nan  # still outside the band at the end: it never settled
+        else:
+            settle = float(t[outside[-1]])
         over = [
             100.0 * max(0.0, float(np.max((pos[:, k] - target[k]) * np.sign(step[k])))) / abs(step[k])
             for k in range(3) if abs(step[k]) > 1e-12

@@ -14,11 +14,13 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import control
 import numpy as np
 
 from . import __version__
 from .experiment import RunOutcome, run_experiment
 from .loader import load_config
+from .plant import IDX
 
 SCENARIOS = ("setpoint", "circle", "lqr_circle", "observer_slow", "observer_fast",
              "observer_slow_noisy", "observer_fast_noisy")
@@ -39,7 +41,7 @@ def window_stats(outcome: RunOutcome, *, window: float = WINDOW_S) -> WindowStat
     """Split a circle run into windows of ``window`` s and measure each."""
     r = outcome.result
     ref = outcome.config.reference
-    pos = r.states[:, [0, 2, 4]]
+    pos = r.states[:, [IDX["x"], IDX["y"], IDX["z"]]]
     err = np.linalg.norm(pos - r.reference, axis=1)
     radius = np.hypot(pos[:, 0] - ref.center[0], pos[:, 1] - ref.center[1])
     n = int(round(window / outcome.config.simulation.dt))
@@ -79,11 +81,14 @@ def _claims(runs: dict[str, RunOutcome]) -> list[tuple[str, str, str, str]]:
         ("The thesis's per-axis measure " + ("agrees" if sp.max_pole_axis_deg < 6 else "disagrees")
          + "; the total tilt of the pole from vertical is larger by about sqrt(2)."),
     ))
+    radius = runs["circle"].config.reference.radius
+    pct = 100 * ci.rms_position_error_m / radius
     rows.append((
         "circle: tracking error", "\"a little constant error around 5 % of the amplitude\"",
-        f"rms {_f(ci.rms_position_error_m)} m over the last third ({_f(100 * ci.rms_position_error_m / 0.5)} % of "
-        f"0.5 m), mean radius {_f(ci.mean_radius_m, 4)} m ({_f(ci.radius_error_pct)} %), lag {_f(ci.phase_lag_deg)} deg",
-        "Same size at 15 s, but the error is not constant: it is a slow transient (see below).",
+        f"rms {_f(ci.rms_position_error_m)} m over the last third ({_f(pct)} % of {radius:g} m), "
+        f"mean radius {_f(ci.mean_radius_m, 4)} m ({_f(ci.radius_error_pct)} %), lag {_f(ci.phase_lag_deg)} deg",
+        (f"{'Larger' if pct > 5 else 'Smaller'} than 5 % in the last third of a 15-s run, and not constant: "
+         "the error is a slow transient (see below)."),
     ))
     rows.append((
         "circle: max drone angle", "< 30 deg",
@@ -155,6 +160,9 @@ def reproduce(*, configs_dir: Path, out: Path, baseline_dir: Path | None = None)
                                write=False)
     long_stats, small_stats = window_stats(long_run), window_stats(small_run)
     slow = runs["circle"].design.closed_loop_poles[0]
+    radius = runs["circle"].config.reference.radius
+    d = runs["circle"].design
+    naive_rank = int(np.linalg.matrix_rank(control.ctrb(d.A_a, d.B_a)))
     lines = [
         "# The thesis's chapter-5 results, reproduced",
         "",
@@ -176,7 +184,7 @@ def reproduce(*, configs_dir: Path, out: Path, baseline_dir: Path | None = None)
         *_window_table(long_stats),
         "",
         f"It levels off near {long_stats.rms_error[-1] * 1e3:.2g} mm "
-        f"({100 * long_stats.rms_error[-1] / 0.5:.2g} % of the amplitude) — the nonlinear residual — "
+        f"({100 * long_stats.rms_error[-1] / radius:.2g} % of the amplitude) — the nonlinear residual — "
         "instead of 5 %. The slowest closed-loop eigenvalues of the FS-LQR are "
         f"{slow.real:.4f} ± {abs(slow.imag):.4f}j (a pair for x and a pair for y, damping "
         f"{-slow.real / abs(slow):.3f}, time constant {-1 / slow.real:.2f} s): a lightly damped mode next to the "
@@ -196,8 +204,8 @@ def reproduce(*, configs_dir: Path, out: Path, baseline_dir: Path | None = None)
         f"- Controllability of the 25-state augmented pair: rank "
         f"{runs['circle'].design.controllability_augmented.rank} of 25 by the orthogonal staircase "
         f"(PBH margin {runs['circle'].design.controllability_augmented.margin:.2g}); "
-        "`numpy.linalg.matrix_rank(control.ctrb(A_a, B_a))` says 4 and the thesis's MATLAB said 3 before 40-digit "
-        "arithmetic.",
+        f"`numpy.linalg.matrix_rank(control.ctrb(A_a, B_a))` says {naive_rank} and the thesis's MATLAB said 3 "
+        "before 40-digit arithmetic.",
         f"- Fastest closed-loop mode: FS-LQR {runs['circle'].result.fastest_mode:.4g} rad/s "
         f"({runs['circle'].result.substeps} RK4 step per ms); plain LQR {runs['lqr_circle'].result.fastest_mode:.4g} rad/s, "
         f"integrated with {runs['lqr_circle'].result.substeps} substeps per ms (at 1 ms RK4 would diverge, which "

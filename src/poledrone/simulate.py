@@ -33,7 +33,12 @@ from .noise import NoiseSchedule, noise_schedule
 from .plant import IDX, N_STATES, hover, plant_vector, rhs
 from .references import reference_positions
 
-STABILITY_LIMIT = 2.5  # |lambda| h kept below this (RK4's real-axis limit is 2.785)
+STABILITY_LIMIT = 2.5  # |lambda| h kept below this (RK4's region reaches 2.6 in every left-half direction)
+MAX_SUBSTEPS = 1000     # a loop stiffer than this per dt is refused, not integrated
+
+
+class SimulationError(Exception):
+    """A valid config whose closed loop cannot be integrated (exit code 1)."""
 STATUS = ("completed", "pole_dropped", "diverged", "out_of_bounds")
 ESTIMATE_NAMES = ("a_hat", "va_hat", "b_hat", "vb_hat")
 _POLE = np.array([IDX["a"], IDX["va"], IDX["b"], IDX["vb"]])
@@ -95,7 +100,7 @@ def _noise_at(t, vals, ch, ts, out):
 
 @numba.njit(cache=True, error_model="numpy")
 def _integrate(X0, P, USTAR, AC, BC, CC, DC, AO, BO, USE_OBS, no, ref, NOISE, ch, ts,
-               dt, nsub, nsteps, pole_lim2, lo, hi, log, status, n_valid):
+               dt, nsub, nsteps, pole_lim2, LO, HI, log, status, n_valid):
     nb, nt = X0.shape
     nc = AC.shape[1]
     h = dt / nsub
@@ -111,12 +116,11 @@ def _integrate(X0, P, USTAR, AC, BC, CC, DC, AO, BO, USE_OBS, no, ref, NOISE, ch
             for sub in range(nsub):
                 g = step * nsub + sub
                 t = g * h
-                _noise_at(t, NOISE[b], ch, ts, nz)
+                _noise_at(t, NOISE[b], ch, ts, nz)  # held over the whole step (zero-order hold)
                 _deriv(X, ref[2 * g], nz, P[b], USTAR[b], AC[b], BC[b], CC[b], DC[b], AO[b], BO[b],
                        USE_OBS[b], nc, no, k1, y, e, u, yo)
                 for i in range(nt):
                     tmp[i] = X[i] + 0.5 * h * k1[i]
-                _noise_at(t + 0.5 * h, NOISE[b], ch, ts, nz)
                 _deriv(tmp, ref[2 * g + 1], nz, P[b], USTAR[b], AC[b], BC[b], CC[b], DC[b], AO[b], BO[b],
                        USE_OBS[b], nc, no, k2, y, e, u, yo)
                 for i in range(nt):
@@ -125,7 +129,6 @@ def _integrate(X0, P, USTAR, AC, BC, CC, DC, AO, BO, USE_OBS, no, ref, NOISE, ch
                        USE_OBS[b], nc, no, k3, y, e, u, yo)
                 for i in range(nt):
                     tmp[i] = X[i] + h * k3[i]
-                _noise_at(t + h, NOISE[b], ch, ts, nz)
                 _deriv(tmp, ref[2 * g + 2], nz, P[b], USTAR[b], AC[b], BC[b], CC[b], DC[b], AO[b], BO[b],
                        USE_OBS[b], nc, no, k4, y, e, u, yo)
                 for i in range(nt):
@@ -145,7 +148,7 @@ def _integrate(X0, P, USTAR, AC, BC, CC, DC, AO, BO, USE_OBS, no, ref, NOISE, ch
                 break
             out = False
             for i in range(16):
-                if X[i] < lo[i] or X[i] > hi[i]:
+                if X[i] < LO[b, i] or X[i] > HI[b, i]:
                     out = True
             if out:
                 status[b] = 3
@@ -238,8 +241,9 @@ def fastest_mode(m: LoopMatrices) -> float:
         xm[k] -= dx
         J[:, k] = (closed_loop_derivative(m, xp, ref=z3, noise16=z16)
                    - closed_loop_derivative(m, xm, ref=z3, noise16=z16)) / (2 * dx)
-    eig = np.linalg.eigvals(J)
-    return float(np.max(np.abs(eig))) if np.all(np.isfinite(eig)) else float("inf")
+    if not np.all(np.isfinite(J)):
+        return float("inf")
+    return float(np.max(np.abs(np.linalg.eigvals(J))))
 
 
 def substeps_for(lam_max: float, dt: float) -> int:
@@ -314,6 +318,10 @@ def simulate_batch(items: list[tuple[ExperimentConfig, Design]], *, substeps: in
     dt, nsteps = sim.dt, sim.n_steps
     lams = [fastest_mode(m) for m in mats]
     nsub = substeps or max(substeps_for(lam, dt) for lam in lams)
+    if nsub > MAX_SUBSTEPS:
+        raise SimulationError(
+            f"the closed loop's fastest mode (|lambda| = {max(lams):.3g} rad/s) needs {nsub} RK4 substeps per "
+            f"dt = {dt:g} s (at most {MAX_SUBSTEPS}): move the fastest poles or reduce simulation.dt")
     h = dt / nsub
     ref = reference_positions(config0.reference, np.arange(2 * nsteps * nsub + 1) * (h / 2))
     nb, n_tot = len(mats), mats[0].x0.size
@@ -326,7 +334,7 @@ def simulate_batch(items: list[tuple[ExperimentConfig, Design]], *, substeps: in
                stack("Ao"), stack("Bo"), np.array([m.use_obs for m in mats]), m0.n_obs, ref,
                np.ascontiguousarray(np.stack([m.noise.values for m in mats])), m0.noise.channels,
                np.ascontiguousarray(m0.noise.sample_times, float), dt, nsub, nsteps,
-               np.array([m.pole_lim2 for m in mats]), m0.lo, m0.hi, log, status, n_valid)
+               np.array([m.pole_lim2 for m in mats]), stack("lo"), stack("hi"), log, status, n_valid)
     wall = (_time.perf_counter() - t0) / nb
     results = []
     for b, ((config, design), m) in enumerate(zip(items, mats)):
