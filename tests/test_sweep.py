@@ -181,6 +181,27 @@ def test_design_failed_row_and_the_sweep_goes_on(tmp_path):
     assert "status: completed 1, design_failed 1" in r.stdout
 
 
+def test_loop_the_simulator_refuses_is_a_simulation_failed_row(tmp_path, monkeypatch):
+    import poledrone.simulate as simulate
+
+    class Refused(Exception):
+        pass
+
+    original = simulate.simulate_batch
+
+    def fake(items, *, substeps=None):
+        if any(c.plant.mass == 0.6 for c, _ in items):
+            raise Refused("needs 5000 RK4 substeps per dt")
+        return original(items, substeps=substeps)
+
+    monkeypatch.setattr(simulate, "SimulationError", Refused, raising=False)
+    monkeypatch.setattr(simulate, "simulate_batch", fake)
+    sweep(short(duration=0.5), tmp_path / "s", grid=["plant.mass=0.5,0.6"], batch_size=1)
+    rows = {r["plant.mass"]: r for r in table(tmp_path / "s").values()}
+    assert rows["0.6"]["status"] == "simulation_failed" and "5000 RK4 substeps" in rows["0.6"]["error"]
+    assert rows["0.5"]["status"] == "completed"
+
+
 def _check_rows_match_single_runs(plan, rows):
     for p in plan.points:
         row = rows[p.id]
@@ -296,7 +317,7 @@ def test_folder_of_another_base_config_is_refused(tmp_path):
 
 def test_save_traces_none_failed_all(tmp_path):
     base = short(duration=0.5)
-    grid = ["simulation.initial_state.a=0.0,0.95"]  # a = 0.95 m: 72 deg, past the 60-deg limit at once
+    grid = ["simulation.initial_state.a=0.0,0.85"]  # a = 0.85 m (58 deg): the pole drops within 0.1 s
     for mode, expected in (("none", set()), ("failed", {"pole_dropped"}), ("all", {"pole_dropped", "completed"})):
         out = tmp_path / mode
         sweep(base, out, grid=grid, save_traces=mode)

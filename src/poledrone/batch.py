@@ -3,7 +3,8 @@
 :func:`make_batches` groups points whose loops very likely share their structure
 (controller shape, observer, reference, dt, duration, noise layout) and cuts the groups
 into batches.  :func:`run_batch` runs in a worker: it designs every point (a
-:class:`~poledrone.design.DesignError` becomes a ``design_failed`` row), regroups the
+:class:`~poledrone.design.DesignError` becomes a ``design_failed`` row, a loop the
+simulator refuses to integrate a ``simulation_failed`` row), regroups the
 designed points exactly by ``simulate._group_key`` **and** RK4 substep count, and
 integrates each group in one compiled call, so batching never changes a point's
 integration.  Tasks carry plain data (resolved config dicts), so a batch pickles cheaply
@@ -24,7 +25,7 @@ from typing import Any, Iterable
 from .config import ExperimentConfig, SimulationConfig
 from .grid import Point
 from .loader import resolved_dict, validate
-from .table import DESIGN_FAILED, Row
+from .table import DESIGN_FAILED, SIMULATION_FAILED, Row
 
 MAX_BATCH = 16
 
@@ -111,6 +112,7 @@ def run_batch(batch: Batch) -> list[Row]:
     from .design import DesignError, design
     from .io import write_run
     from .metrics import compute_metrics
+    from . import simulate as simulate_module
     from .simulate import _group_key, fastest_mode, loop_matrices, simulate_batch, substeps_for
 
     rows: dict[str, Row] = {}
@@ -125,8 +127,15 @@ def run_batch(batch: Batch) -> list[Row]:
         m = loop_matrices(config, d)
         key = (_group_key(config, m), substeps_for(fastest_mode(m), config.simulation.dt))
         groups.setdefault(key, []).append((task, config, d))
+    refused = getattr(simulate_module, "SimulationError", ())  # a loop too stiff to integrate
     for (_, nsub), members in groups.items():
-        results = simulate_batch([(c, d) for _, c, d in members], substeps=nsub)
+        try:
+            results = simulate_batch([(c, d) for _, c, d in members], substeps=nsub)
+        except refused as exc:
+            for task, _, _ in members:  # same substeps: the whole group is refused
+                rows[task.id] = Row(id=task.id, values=task.values, status=SIMULATION_FAILED,
+                                    error=" ".join(str(exc).split()))
+            continue
         for (task, config, d), result in zip(members, results):
             metrics = compute_metrics(result, config=config)
             if batch.save_traces == "all" or (batch.save_traces == "failed" and result.status != "completed"):

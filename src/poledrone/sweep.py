@@ -257,8 +257,6 @@ def run_sweep(
         raise ConfigError([f"--rank-by {rank_by}: not a metric of this sweep (one of {', '.join(plan.metric_columns)})"])
     out_dir = Path(out) if out is not None else SWEEPS_DIR / plan.name
     done = prepare_folder(plan, out_dir, resume=resume)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    _write_spec(out_dir / SPEC_NAME, plan)
     todo = [p for p in plan.points if p.id not in done]
     slots = workers or default_workers()
     reporter = reporter or reporter_for(sys.stdout)
@@ -275,6 +273,8 @@ def run_sweep(
         if runner is None:
             n_proc = min(slots, len(batches))
             runner = stack.enter_context(LocalPool(n_proc) if n_proc > 1 else InProcess())
+        out_dir.mkdir(parents=True, exist_ok=True)  # only once the workers are there
+        _write_spec(out_dir / SPEC_NAME, plan)
         table = stack.enter_context(Table(table_path, plan.header))
 
         def on_rows(rows: list[Row]) -> None:

@@ -26,6 +26,7 @@ CIRCLE_METRICS = ("mean_radius_m", "radius_error_pct", "phase_lag_deg")
 SETPOINT_METRICS = ("final_position_error_m", "settling_time_s", "overshoot_pct")
 OBSERVER_METRICS = tuple(f"observer_rms_error.{name}" for name in OBSERVED)
 DESIGN_FAILED = "design_failed"
+SIMULATION_FAILED = "simulation_failed"  # the simulator refused the loop (too stiff for dt)
 
 
 @dataclass(frozen=True)
@@ -36,9 +37,9 @@ class Row:
     ----------
     id : point id
     values : ((swept key, value), ...)
-    status : a run status or ``design_failed``
+    status : a run status, ``design_failed`` or ``simulation_failed``
     metrics : flattened metrics (empty when the design failed)
-    error : the design error, or None
+    error : why the design or simulation failed, or None
     """
 
     id: str
