@@ -58,6 +58,7 @@ def guarded(fn):
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         from .design import DesignError
+        from .simulate import SimulationError
 
         try:
             return fn(*args, **kwargs)
@@ -67,10 +68,15 @@ def guarded(fn):
             lines, code = exc.problems, 2
         except DesignError as exc:
             lines, code = [f"error: design failed: {exc}"], 1
+        except SimulationError as exc:
+            lines, code = [f"error: cannot simulate: {exc}"], 1
         except KeyboardInterrupt:
             lines, code = ["interrupted"], 130
         except (typer.Exit, typer.Abort):
             raise
+        except BrokenPipeError:  # `poledrone ... | head`: the reader left; not an error of ours
+            sys.stderr.close()
+            raise typer.Exit(0) from None
         except Exception as exc:  # a bug: still one line, never a traceback
             lines, code = [f"internal error: {type(exc).__name__}: {' '.join(str(exc).split())}"], 1
         for line in lines:
@@ -227,7 +233,7 @@ def run(
 def reproduce(
     out: Annotated[Path, typer.Option("--out", help="Markdown report.")] = Path("results/thesis.md"),
     configs: Annotated[Path, typer.Option("--configs", help="Folder with the thesis's scenario configs.")] = Path("configs"),
-    baseline: Annotated[Optional[Path], typer.Option("--baseline", help="Also write the scenarios' metrics JSON here.")] = None,
+    baseline: Annotated[Optional[Path], typer.Option("--baseline", help="Also write the scenarios' metrics table (metrics.csv) in this folder.")] = None,
 ) -> None:
     """Run the thesis's scenarios and write the claim-by-claim comparison."""
     from .reproduce import reproduce as make_report
@@ -311,8 +317,8 @@ def plot(
     y: Annotated[Optional[str], typer.Option("--y", help="Sweep: a second swept key path (heatmap).")] = None,
     compare_observers: Annotated[bool, typer.Option(
         "--compare-observers", help="Overlay the observer estimates of several runs (thesis Figs 5.2-5.5).")] = False,
-    labels: Annotated[Optional[str], typer.Option(
-        "--labels", help="--compare-observers: comma-separated legend labels, one per run.")] = None,
+    labels: Annotated[Optional[list[str]], typer.Option(
+        "--label", help="--compare-observers: legend label of each run, in order (repeat; default: its poles).")] = None,
 ) -> None:
     """Write figures: a run's (one per topic), a sweep chart, or an observer comparison."""
     from .plot import FORMATS, PlotError, plot_observer_comparison, plot_run, plot_sweep
@@ -325,11 +331,12 @@ def plot(
                 fail(2, "error: --compare-observers needs two or more run files")
             out_dir = out if out is not None else paths[0].parent
             name = "_vs_".join(p.stem for p in paths) + f"_observer.{fmt}"
-            written = [plot_observer_comparison(paths, labels=labels.split(",") if labels else None,
-                                                out=out_dir / name, fmt=fmt)]
+            written = [plot_observer_comparison(paths, labels=labels or None, out=out_dir / name, fmt=fmt)]
         elif len(paths) != 1:
             fail(2, "error: plot takes one run file or sweep folder (several run files need --compare-observers)")
         elif paths[0].is_dir():
+            if not (paths[0] / "metrics.csv").is_file():
+                fail(2, f"error: {paths[0]}: no metrics.csv (not a sweep folder)")
             if metric is None:
                 fail(2, f"error: {paths[0]} is a sweep folder: give --metric")
             written = plot_sweep(paths[0], metric=metric, x=x, y=y, out_dir=out, fmt=fmt)
