@@ -181,25 +181,14 @@ def test_design_failed_row_and_the_sweep_goes_on(tmp_path):
     assert "status: completed 1, design_failed 1" in r.stdout
 
 
-def test_loop_the_simulator_refuses_is_a_simulation_failed_row(tmp_path, monkeypatch):
-    import poledrone.simulate as simulate
-
-    class Refused(Exception):
-        pass
-
-    original = simulate.simulate_batch
-
-    def fake(items, *, substeps=None):
-        if any(c.plant.mass == 0.6 for c, _ in items):
-            raise Refused("needs 5000 RK4 substeps per dt")
-        return original(items, substeps=substeps)
-
-    monkeypatch.setattr(simulate, "SimulationError", Refused, raising=False)
-    monkeypatch.setattr(simulate, "simulate_batch", fake)
-    sweep(short(duration=0.5), tmp_path / "s", grid=["plant.mass=0.5,0.6"], batch_size=1)
-    rows = {r["plant.mass"]: r for r in table(tmp_path / "s").values()}
-    assert rows["0.6"]["status"] == "simulation_failed" and "5000 RK4 substeps" in rows["0.6"]["error"]
-    assert rows["0.5"]["status"] == "completed"
+def test_loop_the_simulator_refuses_is_a_simulation_failed_row(tmp_path):
+    # observer poles at -1e9 rad/s need ~8e5 RK4 substeps per ms: the simulator refuses that loop
+    base = short({"observer": {"poles": [-1.0, -2.0, -5.0, -12.0]}}, duration=0.5)
+    sweep(base, tmp_path / "s", grid=["observer.poles=[-1, -2, -5, -12],[-1e9, -2e9, -5, -12]"], batch_size=1)
+    rows = list(table(tmp_path / "s").values())
+    by_status = {r["status"]: r for r in rows}
+    assert set(by_status) == {"completed", "simulation_failed"}
+    assert "RK4 substeps" in by_status["simulation_failed"]["error"]
 
 
 def _check_rows_match_single_runs(plan, rows):

@@ -5,7 +5,7 @@
 into batches.  :func:`run_batch` runs in a worker: it designs every point (a
 :class:`~poledrone.design.DesignError` becomes a ``design_failed`` row, a loop the
 simulator refuses to integrate a ``simulation_failed`` row), regroups the
-designed points exactly by ``simulate._group_key`` **and** RK4 substep count, and
+designed points exactly by ``simulate.PreparedRun.batch_key`` (loop structure **and** RK4 substep count), and
 integrates each group in one compiled call, so batching never changes a point's
 integration.  Tasks carry plain data (resolved config dicts), so a batch pickles cheaply
 to a process pool or a Dask worker.
@@ -112,8 +112,7 @@ def run_batch(batch: Batch) -> list[Row]:
     from .design import DesignError, design
     from .io import write_run
     from .metrics import compute_metrics
-    from . import simulate as simulate_module
-    from .simulate import _group_key, fastest_mode, loop_matrices, simulate_batch, substeps_for
+    from .simulate import SimulationError, prepare, simulate_prepared
 
     rows: dict[str, Row] = {}
     groups: dict[tuple, list] = {}
@@ -124,19 +123,18 @@ def run_batch(batch: Batch) -> list[Row]:
         except DesignError as exc:
             rows[task.id] = Row(id=task.id, values=task.values, status=DESIGN_FAILED, error=" ".join(str(exc).split()))
             continue
-        m = loop_matrices(config, d)
-        key = (_group_key(config, m), substeps_for(fastest_mode(m), config.simulation.dt))
-        groups.setdefault(key, []).append((task, config, d))
-    refused = getattr(simulate_module, "SimulationError", ())  # a loop too stiff to integrate
-    for (_, nsub), members in groups.items():
+        run = prepare(config, d)
+        groups.setdefault(run.batch_key, []).append((task, run))
+    for members in groups.values():
         try:
-            results = simulate_batch([(c, d) for _, c, d in members], substeps=nsub)
-        except refused as exc:
-            for task, _, _ in members:  # same substeps: the whole group is refused
+            results = simulate_prepared([run for _, run in members])
+        except SimulationError as exc:  # a loop too stiff to integrate; same substeps: the whole group
+            for task, _ in members:
                 rows[task.id] = Row(id=task.id, values=task.values, status=SIMULATION_FAILED,
                                     error=" ".join(str(exc).split()))
             continue
-        for (task, config, d), result in zip(members, results):
+        for (task, run), result in zip(members, results):
+            config, d = run.config, run.design
             metrics = compute_metrics(result, config=config)
             if batch.save_traces == "all" or (batch.save_traces == "failed" and result.status != "completed"):
                 write_run(Path(batch.traces_dir) / f"{task.id}.h5", config=config, design=d, result=result,

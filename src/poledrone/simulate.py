@@ -300,24 +300,51 @@ def _group_key(config: ExperimentConfig, m: LoopMatrices) -> tuple:
             config.simulation.duration)
 
 
-def simulate_batch(items: list[tuple[ExperimentConfig, Design]], *, substeps: int | None = None) -> list[SimResult]:
-    """Simulate runs that share shapes, reference, dt and duration in one compiled RK4 call.
+@dataclass(frozen=True)
+class PreparedRun:
+    """A run ready to integrate: its closed loop, fastest mode (rad/s) and RK4 substeps per dt."""
+
+    config: ExperimentConfig
+    design: Design
+    loop: LoopMatrices
+    fastest_mode: float
+    substeps: int
+
+    @property
+    def batch_key(self) -> tuple:
+        """Runs with equal keys integrate together, each exactly as it would alone."""
+        return (_group_key(self.config, self.loop), self.substeps)
+
+
+def prepare(config: ExperimentConfig, design: Design) -> PreparedRun:
+    """Assemble the loop and choose the RK4 substeps (checked against :data:`MAX_SUBSTEPS`)."""
+    loop = loop_matrices(config, design)
+    lam = fastest_mode(loop)
+    return PreparedRun(config=config, design=design, loop=loop, fastest_mode=lam,
+                       substeps=substeps_for(lam, config.simulation.dt))
+
+
+def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None) -> list[SimResult]:
+    """Integrate prepared runs that share shapes, reference, dt and duration in one compiled RK4 call.
 
     Parameters
     ----------
-    items : (config, design) pairs; all must share :func:`_group_key`
+    runs : all must share ``_group_key`` (their ``batch_key`` up to the substeps)
     substeps : force a number of substeps (default: the largest any member needs)
+
+    Raises
+    ------
+    SimulationError : the loop needs more than :data:`MAX_SUBSTEPS` substeps per dt
     """
     t0 = _time.perf_counter()
-    config0 = items[0][0]
-    mats = [loop_matrices(c, d) for c, d in items]
-    keys = {_group_key(c, m) for (c, _), m in zip(items, mats)}
-    if len(keys) != 1:
-        raise ValueError("simulate_batch: runs differ in shape, reference, dt or duration")
+    config0 = runs[0].config
+    mats = [r.loop for r in runs]
+    if len({_group_key(r.config, r.loop) for r in runs}) != 1:
+        raise ValueError("simulate_prepared: runs differ in shape, reference, dt or duration")
     sim = config0.simulation
     dt, nsteps = sim.dt, sim.n_steps
-    lams = [fastest_mode(m) for m in mats]
-    nsub = substeps or max(substeps_for(lam, dt) for lam in lams)
+    lams = [r.fastest_mode for r in runs]
+    nsub = substeps or max(r.substeps for r in runs)
     if nsub > MAX_SUBSTEPS:
         raise SimulationError(
             f"the closed loop's fastest mode (|lambda| = {max(lams):.3g} rad/s) needs {nsub} RK4 substeps per "
@@ -336,11 +363,16 @@ def simulate_batch(items: list[tuple[ExperimentConfig, Design]], *, substeps: in
                np.ascontiguousarray(m0.noise.sample_times, float), dt, nsub, nsteps,
                np.array([m.pole_lim2 for m in mats]), stack("lo"), stack("hi"), log, status, n_valid)
     wall = (_time.perf_counter() - t0) / nb
-    results = []
-    for b, ((config, design), m) in enumerate(zip(items, mats)):
-        results.append(_result(config, design, m, log[b, : n_valid[b]], int(status[b]), lams[b], nsub, h, wall,
-                               unstable_step=nsub < substeps_for(lams[b], dt)))
-    return results
+    return [
+        _result(r.config, r.design, r.loop, log[b, : n_valid[b]], int(status[b]), r.fastest_mode, nsub, h, wall,
+                unstable_step=nsub < r.substeps)
+        for b, r in enumerate(runs)
+    ]
+
+
+def simulate_batch(items: list[tuple[ExperimentConfig, Design]], *, substeps: int | None = None) -> list[SimResult]:
+    """Simulate (config, design) pairs that share shapes, reference, dt and duration in one call."""
+    return simulate_prepared([prepare(c, d) for c, d in items], substeps=substeps)
 
 
 def _result(config, design, m: LoopMatrices, X, code, lam, nsub, h, wall, *, unstable_step: bool) -> SimResult:

@@ -3,8 +3,8 @@
 A sweep is a base config plus a grid (:mod:`poledrone.grid`).  Every point is validated
 before anything runs.  Points that share the loop's structure are sent together as a
 *batch*; inside a batch each point is designed, and the designed points that share
-``simulate._group_key`` **and** their RK4 substep count are integrated in one compiled
-call (:func:`poledrone.simulate.simulate_batch`), so a batch never changes a member's
+``simulate.PreparedRun.batch_key`` (loop structure and RK4 substeps) are integrated in one compiled
+call (:func:`poledrone.simulate.simulate_prepared`), so a batch never changes a member's
 integration and its metrics equal those of ``run_experiment`` on that point.
 
 The worker side is :mod:`poledrone.batch`; batches run in this process (one worker), in
