@@ -406,3 +406,12 @@ def test_resonator_integrator_design_is_stable_and_larger():
     assert d.K.shape == (4, 26)
     assert "x_int" in d.augmented_states
     assert np.all(d.closed_loop_poles.real < 0)
+
+
+def test_small_but_nonzero_weights_are_detectable():
+    """A weight of 1e-4 on x and y is a cost, not a zero: the test must not be fooled by ||A_bar|| ~ 2e5."""
+    from poledrone.loader import config_from_dict
+
+    d = design(config_from_dict({"controller": {"state_weights": {"x": 1e-4, "y": 1e-4}}}))
+    assert d.closed_loop_poles.real.max() < 0
+    assert d.controllability_augmented.rank == d.controllability_augmented.n == 21

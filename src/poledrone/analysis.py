@@ -53,12 +53,17 @@ def staircase(A: np.ndarray, B: np.ndarray, *, rel_tol: float = REL_TOL) -> tupl
     A_unc : (n - rank, n - rank) the uncontrollable block (its eigenvalues are the
         uncontrollable modes, computed without any eigenvalue of A being needed)
     """
-    scale = max(np.linalg.norm(np.hstack([A, B]), 2), np.finfo(float).tiny)
+    tiny = np.finfo(float).tiny
+    # the first step ranks B against its own norm (a small weight is still a weight), later
+    # steps rank blocks of the transformed A against the norm of A
+    scale = max(np.linalg.norm(B, 2), tiny)
+    a_scale = max(np.linalg.norm(A, 2), np.linalg.norm(B, 2), tiny)
     a, b = np.array(A, float), np.array(B, float)
     reached = 0
     while a.shape[0] > 0 and b.size:
         u, s, _ = np.linalg.svd(b, full_matrices=True)
         r = int(np.sum(s > rel_tol * scale))
+        scale = a_scale
         if r == 0:
             break
         reached += r

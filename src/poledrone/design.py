@@ -187,7 +187,8 @@ def _weightless(modes, A_bar, H, names) -> str:
             found.extend(names[i] for i in np.nonzero(np.abs(v) > 0.3)[0])
         if not null.size:
             found.extend(names[i] for i in np.argsort(-np.abs(vh[-1]))[:1])
-    return ", ".join(dict.fromkeys(found)) or "the states of that mode"
+    ordered = sorted(set(found), key=names.index)
+    return ", ".join(ordered) or "the states of that mode"
 
 
 def solve_lqr(A, B, Q, R, N, *, names: tuple[str, ...]) -> np.ndarray:
