@@ -56,6 +56,10 @@ def _f(v: float, digits: int = 3) -> str:
     return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}g}"
 
 
+def _verdict(holds: bool) -> str:
+    return "Agrees" if holds else "Disagrees"
+
+
 def _claims(runs: dict[str, RunOutcome]) -> list[tuple[str, str, str, str]]:
     m = {k: o.metrics for k, o in runs.items()}
     sp, ci, lq = m["setpoint"], m["circle"], m["lqr_circle"]
@@ -65,7 +69,8 @@ def _claims(runs: dict[str, RunOutcome]) -> list[tuple[str, str, str, str]]:
         "converges; x, y without an integrator",
         f"final error {_f(sp.final_position_error_m)} m at {_f(sp.end_time_s)} s, settles (5 %) at "
         f"{_f(sp.settling_time_s)} s, overshoot {_f(sp.overshoot_pct)} %",
-        "Agrees: the resonators' imaginary-axis poles act as an internal model of a constant too.",
+        (_verdict(sp.final_position_error_m < 0.01 and sp.status == "completed")
+         + ": the resonators' imaginary-axis poles act as an internal model of a constant too."),
     ))
     rows.append((
         "set-point: max drone inclination", "< 11 deg",
@@ -93,12 +98,13 @@ def _claims(runs: dict[str, RunOutcome]) -> list[tuple[str, str, str, str]]:
     rows.append((
         "circle: max drone angle", "< 30 deg",
         f"roll {_f(ci.max_abs_roll_deg)}, pitch {_f(ci.max_abs_pitch_deg)}, tilt {_f(ci.max_tilt_deg)} deg",
-        "Agrees; the physics needs about 24.6 deg for 4.5 m/s^2 of centripetal acceleration.",
+        (_verdict(max(ci.max_abs_roll_deg, ci.max_abs_pitch_deg, ci.max_tilt_deg) < 30)
+         + "; the physics needs about 24.6 deg for 4.5 m/s^2 of centripetal acceleration."),
     ))
     rows.append((
         "circle: max pole angle", "< 15 deg",
         f"per axis {_f(ci.max_pole_axis_deg)} deg, total {_f(ci.max_pole_tilt_deg)} deg",
-        "Agrees." if ci.max_pole_tilt_deg < 15 else "Disagrees.",
+        _verdict(ci.max_pole_tilt_deg < 15) + ".",
     ))
     c_run = runs["circle"]
     win = c_run.result.time >= c_run.config.simulation.window_start
@@ -108,13 +114,14 @@ def _claims(runs: dict[str, RunOutcome]) -> list[tuple[str, str, str, str]]:
         "circle: thrust", "(not reported; SPEC §6: 1.10 m g needed)",
         f"mean {_f(ratio)} m g over the last third; max {_f(ci.max_thrust_N)} N, min {_f(ci.min_thrust_N)} N "
         f"(hover {_f(weight, 4)} N)",
-        "Agrees with the physics check; the extremes come from the climb to 1 m at the start.",
+        _verdict(abs(ratio - 1.10) < 0.05) + " with the physics check; the extremes come from the climb to 1 m at the start.",
     ))
     rows.append((
         "plain LQR on the circle", "cannot track: large error, out of phase",
         f"rms error {_f(lq.rms_position_error_m)} m, mean radius {_f(lq.mean_radius_m)} m "
         f"({_f(lq.radius_error_pct)} %), lag {_f(lq.phase_lag_deg)} deg",
-        "Agrees qualitatively. Our Q is a documented default (the thesis lost its Q); R = 2 I as printed.",
+        (_verdict(lq.radius_error_pct < -50 and abs(lq.phase_lag_deg) > 30)
+         + " qualitatively. Our Q is a documented default (the thesis lost its Q); R = 2 I as printed."),
     ))
     for noisy in (False, True):
         sfx = "_noisy" if noisy else ""
@@ -125,7 +132,7 @@ def _claims(runs: dict[str, RunOutcome]) -> list[tuple[str, str, str, str]]:
         measured = (f"rms error after 2 s, slow {{-1,-2,-5,-12}}: va {_f(slow['va'])} m/s, a {_f(slow['a'])} m; "
                     f"fast {{-10,...,-120}}: va {_f(fast['va'])} m/s, a {_f(fast['a'])} m")
         holds = fast["va"] > slow["va"] if noisy else fast["va"] < slow["va"]
-        rows.append((claim, thesis, measured, "Agrees." if holds else "Disagrees."))
+        rows.append((claim, thesis, measured, _verdict(holds) + "."))
     return rows
 
 
