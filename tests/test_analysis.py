@@ -219,3 +219,17 @@ def test_rotated_chain_staircase_rank():
 def test_rotated_chain_unreached_marginal_mode_is_reported():
     A, B = _rotated_marginal_chain()
     assert unreachable_unstable_modes(A, B) != []
+
+
+@pytest.mark.parametrize("k", [1.0, 1e3, 1e6])
+def test_rank_does_not_depend_on_state_units(k):
+    """Two distinct pendulums on one input stay 4 of 4 after a change of units (m -> mm / km)."""
+    A = np.zeros((4, 4))
+    A[0, 1], A[1, 0], A[2, 3], A[3, 2] = 1.0, 9.81, 1.0, 9.0
+    B = np.array([[0.0], [1.0], [0.0], [1.0]])
+    T = np.diag([k, k, 1 / k, 1 / k])
+    report = controllability(T @ A @ np.linalg.inv(T), T @ B)
+    assert report.rank == 4 and report.margin > 1e-6
+    same = A.copy()
+    same[3, 2] = 9.81  # identical pendulums: one mode is not reachable, in any units
+    assert controllability(T @ same @ np.linalg.inv(T), T @ B).rank == 2

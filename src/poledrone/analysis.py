@@ -5,7 +5,8 @@
 thesis's MATLAB said 3).  Here the rank is the dimension of the controllable subspace
 from an orthogonal staircase reduction (Van Dooren; what SLICOT ``ab01nd`` does), and
 the margin is the PBH distance: the smallest ``sigma_min([lambda I - A, B])`` over the
-eigenvalues of A, relative to ``||[A, B]||``.  A margin near 1e-16 means a mode that is
+eigenvalues of A, relative to ``||[A, B]||``.  Both work on the balanced pair
+(:func:`balance`), so the verdicts do not depend on the units of the states.  A margin near 1e-16 means a mode that is
 uncontrollable to rounding.
 """
 
@@ -14,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import matrix_balance
 
 REL_TOL = 1e-9  # a singular value below REL_TOL * ||[A, B]|| counts as zero
 
@@ -44,6 +46,21 @@ class RankReport:
                 "weakest_mode": [self.weakest_mode.real, self.weakest_mode.imag]}
 
 
+def balance(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Diagonal state and input scaling of (A, B), as SLICOT TB01ID balances [A B; 0 0].
+
+    A similarity ``D_x^-1 A D_x`` and an input scaling ``D_x^-1 B D_u`` change neither
+    controllability nor the eigenvalues, but make the rank decisions independent of units
+    (a state in mm next to one in km).
+    """
+    n, m = B.shape
+    S = np.zeros((n + m, n + m))
+    S[:n, :n], S[:n, n:] = A, B
+    _, (d, _) = matrix_balance(S, permute=False, separate=True)
+    dx, du = d[:n], d[n:]
+    return A * dx[None, :] / dx[:, None], B * du[None, :] / dx[:, None]
+
+
 def staircase(A: np.ndarray, B: np.ndarray, *, rel_tol: float = REL_TOL) -> tuple[int, np.ndarray]:
     """Orthogonal staircase reduction of (A, B).
 
@@ -53,6 +70,7 @@ def staircase(A: np.ndarray, B: np.ndarray, *, rel_tol: float = REL_TOL) -> tupl
     A_unc : (n - rank, n - rank) the uncontrollable block (its eigenvalues are the
         uncontrollable modes, computed without any eigenvalue of A being needed)
     """
+    A, B = balance(np.asarray(A, float), np.asarray(B, float))
     tiny = np.finfo(float).tiny
     # the first step ranks B against its own norm (a small weight is still a weight), later
     # steps rank blocks of the transformed A against the norm of A
@@ -78,7 +96,8 @@ def staircase_rank(A: np.ndarray, B: np.ndarray, *, rel_tol: float = REL_TOL) ->
 
 
 def pbh_margins(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Eigenvalues of A and the relative sigma_min of [lambda I - A, B] at each."""
+    """Eigenvalues of A and the relative sigma_min of [lambda I - A, B] at each (balanced pair)."""
+    A, B = balance(np.asarray(A, float), np.asarray(B, float))
     n = A.shape[0]
     scale = max(np.linalg.norm(np.hstack([A, B]), 2), np.finfo(float).tiny)
     lams = np.linalg.eigvals(A)
