@@ -119,7 +119,7 @@ def _claims(runs: dict[str, RunOutcome]) -> list[tuple[str, str, str, str]]:
     rows.append((
         "plain LQR on the circle", "cannot track: large error, out of phase",
         f"rms error {_f(lq.rms_position_error_m)} m, mean radius {_f(lq.mean_radius_m)} m "
-        f"({_f(lq.radius_error_pct)} %), lag {_f(lq.phase_lag_deg)} deg",
+        f"({_f(lq.radius_error_pct)} %), lag {_f(lq.phase_lag_deg)} deg" + (" (negative: the drone leads)" if lq.phase_lag_deg < 0 else ""),
         (_verdict(lq.radius_error_pct < -50 and abs(lq.phase_lag_deg) > 30)
          + " qualitatively. Our Q is a documented default (the thesis lost its Q); R = 2 I as printed."),
     ))
