@@ -151,3 +151,14 @@ def test_every_shipped_config_validates():
     for path in sorted(CONFIGS.glob("*.yaml")):
         r = invoke("validate", path)
         assert r.exit_code == 0, (path, r.output)
+
+
+def test_unusable_output_paths_exit_2_with_one_line(tmp_path):
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("x")
+    r = invoke("run", CONFIGS / "setpoint.yaml", "--out", a_file / "run.h5", "--set", "simulation.duration=0.1")
+    assert r.exit_code == 2 and r.stderr.startswith("error: ") and len(r.stderr.strip().splitlines()) == 1
+    base = tmp_path / "m.json"
+    base.write_text('{"status": "completed", "max_tilt_deg": 1.0}')
+    r = invoke("compare", base, base, "--markdown", tmp_path)
+    assert r.exit_code == 2 and "Is a directory" in r.stderr

@@ -96,7 +96,7 @@ def test_improvement_alone_exits_0(tmp_path, run_metrics):
     (lambda m: m["observer_rms_error"].pop("vb"), "disappeared"),
     (lambda m: m.update(rms_position_error_m=None), "became NaN"),  # run --json writes NaN as null
     (lambda m: m.update(end_time_s=m["end_time_s"] - 0.5), "regressed"),  # higher is better
-    (lambda m: m.update(mean_radius_m=m["mean_radius_m"] + 0.01), "changed"),  # direction: equal
+    (lambda m: m.update(max_tilt_deg=m["max_tilt_deg"] + 1.0), "regressed"),  # lower is better
 ])
 def test_status_change_missing_metric_nan_and_directions_regress(tmp_path, run_metrics, change, verdict):
     new = json.loads(json.dumps(run_metrics))
@@ -261,3 +261,49 @@ def test_compare_files_api(tmp_path, run_metrics):
     result = compare_files(p, p)
     assert not result.regressed and result.points == 1 and all(e.verdict == "ok" for e in result.entries)
     assert {e.metric for e in result.entries} >= {"status", "observer_rms_error.va"}
+
+
+def test_infinities_equal_only_themselves(tmp_path, run_metrics):
+    base = dict(run_metrics, max_abs_torque_Nm=1.0)
+    for bad in (math.inf, -math.inf):
+        # json.dumps writes Infinity, which json.loads reads back: a run that blew up to inf
+        b = write_json(tmp_path / "b.json", dict(base, max_abs_torque_Nm=bad))
+        n = write_json(tmp_path / "n.json", base)
+        for first, second in ((b, n), (n, b)):
+            r = invoke("compare", first, second)
+            assert r.exit_code == 1 and "| `max_abs_torque_Nm` |" in r.stdout and "**changed**" in r.stdout
+    b = write_json(tmp_path / "b.json", dict(base, max_abs_torque_Nm=math.inf))
+    n = write_json(tmp_path / "n.json", dict(base, max_abs_torque_Nm=-math.inf))
+    assert invoke("compare", b, n).exit_code == 1
+
+
+def test_user_pattern_wins_over_a_packaged_exact_entry(tmp_path):
+    tol = tmp_path / "tol.yaml"
+    tol.write_text("metrics:\n  'max_*': {atol: 1.0}\n  max_abs_roll_deg: {rtol: 0.5}\n")
+    t = load_tolerances(tol)
+    roll = t.for_metric("max_abs_roll_deg")
+    assert roll.atol == 1.0 and roll.rtol == 0.5
+    assert t.for_metric("max_tilt_deg").atol == 1.0
+    assert load_tolerances(None).for_metric("max_abs_roll_deg").atol == 1e-6
+
+
+def test_duplicate_ids_are_bad_input(tmp_path):
+    rows = SWEEP + [dict(SWEEP[0], rms_position_error_m="0.5")]
+    base = write_csv(tmp_path / "b.csv", SWEEP)
+    r = invoke("compare", base, write_csv(tmp_path / "n.csv", rows))
+    assert r.exit_code == 2 and "duplicate id 'aaa'" in r.stderr
+
+
+def test_null_status_on_both_sides_is_equal(tmp_path, run_metrics):
+    data = dict(run_metrics, status=None)
+    b, n = write_json(tmp_path / "b.json", data), write_json(tmp_path / "n.json", data)
+    assert invoke("compare", b, n).exit_code == 0
+
+
+def test_mean_radius_is_reported_not_judged(tmp_path):
+    circle = short(duration=1.0)
+    m = json.loads(json.dumps(run_experiment(circle, write=False).metrics.as_dict()))
+    better = dict(m, mean_radius_m=m["mean_radius_m"] * 1.1, radius_error_pct=m["radius_error_pct"] * 0.5)
+    r = invoke("compare", write_json(tmp_path / "b.json", m), write_json(tmp_path / "n.json", better))
+    assert r.exit_code == 0, r.output
+    assert "`mean_radius_m`" in r.stdout and "`radius_error_pct`" in r.stdout and "improved" in r.stdout

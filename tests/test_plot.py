@@ -290,3 +290,30 @@ def test_cli_plot_weights_and_run_plot(tmp_path):
     res = runner.invoke(app, ["run", str(cfg), "--out", str(tmp_path / "r" / "quick.h5"), "--plot"])
     assert res.exit_code == 0, res.output
     assert sorted(p.name for p in (tmp_path / "r").glob("*.png")) == sorted(f"quick_{t}.png" for t in TOPICS)
+
+
+def _csv(path: Path, header: list[str], rows: list[list]) -> Path:
+    path.mkdir(parents=True, exist_ok=True)
+    with open(path / "metrics.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(rows)
+    return path
+
+
+def test_zipped_keys_draw_one_curve(tmp_path):
+    gx, gy = "controller.state_weights.x.resonator.gain", "controller.state_weights.y.resonator.gain"
+    folder = _csv(tmp_path / "zip", ["id", gx, gy, "rms_position_error_m", "status", "error"],
+                  [[f"p{k}", g, g, 1.0 / g, "completed", ""] for k, g in enumerate((100, 200, 400))])
+    ax = next(iter(sweep_figures(folder, metric="rms_position_error_m", x=gx).values())).axes[0]
+    curves = [line for line in ax.lines if str(line.get_gid()).startswith("sweep")]
+    assert len(curves) == 1
+    _same(curves[0], [100, 200, 400], [0.01, 0.005, 0.0025])
+
+
+def test_a_whole_section_swept_is_a_swept_key(tmp_path):
+    folder = _csv(tmp_path / "ref", ["id", "reference", "rms_position_error_m", "status", "error"],
+                  [["a", "{'kind': 'setpoint'}", 0.01, "completed", ""], ["b", "{'kind': 'circle'}", 0.05, "completed", ""]])
+    figs = sweep_figures(folder, metric="rms_position_error_m", x="reference")
+    ax = next(iter(figs.values())).axes[0]
+    assert ax.get_xlabel().startswith("reference")

@@ -74,6 +74,8 @@ def guarded(fn):
             lines, code = ["interrupted"], 130
         except (typer.Exit, typer.Abort):
             raise
+        except (FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
+            lines, code = [f"error: {exc.filename}: {exc.strerror or exc}" if exc.filename else f"error: {exc}"], 2
         except BrokenPipeError:  # `poledrone ... | head`: the reader left; not an error of ours
             sys.stderr.close()
             raise typer.Exit(0) from None

@@ -27,7 +27,7 @@ import yaml
 from .config import ExperimentConfig
 from .loader import ConfigError
 
-DIRECTIONS = ("lower", "higher", "closer_to_zero", "equal")
+DIRECTIONS = ("lower", "higher", "closer_to_zero", "equal", "info")
 TOLERANCE_KEYS = ("atol", "rtol", "direction")
 CONFIG_KEYS = frozenset(ExperimentConfig.model_fields)  # swept columns start with one of these
 RUN_ROW = "run"
@@ -50,6 +50,8 @@ class Tolerance:
         """Whether ``new`` equals ``base`` within the tolerance (equal infinities count)."""
         if base == new:
             return True
+        if not (math.isfinite(base) and math.isfinite(new)):
+            return False  # an infinity equals only itself; atol + rtol * inf would accept anything
         return abs(new - base) <= self.atol + self.rtol * abs(base)
 
 
@@ -71,6 +73,10 @@ class Tolerances:
             if name in layer:
                 merged.update(layer[name])
         return Tolerance(atol=float(merged["atol"]), rtol=float(merged["rtol"]), direction=merged["direction"])
+
+
+def _is_nan(value: Any) -> bool:
+    return isinstance(value, float) and math.isnan(value)
 
 
 def _is_pattern(key: str) -> bool:
@@ -130,8 +136,7 @@ def load_tolerances(path: str | Path | None = None) -> Tolerances:
             raise CompareError([f"--tolerances {path}: cannot read ({exc.strerror or exc})"]) from None
         user_default, user_metrics = _parse_tolerances(text, str(path))
         default = {**default, **user_default}
-        merged = {k: {**metrics.get(k, {}), **v} for k, v in user_metrics.items()}
-        layers.insert(0, merged)
+        layers.insert(0, user_metrics)  # for_metric layers them: the user's entries (exact or pattern) win
         sources.append(str(path))
     missing = [k for k in TOLERANCE_KEYS if k not in default]
     if missing:
@@ -197,6 +202,8 @@ def _read_csv(text: str, source: str) -> MetricTable:
         if len(cells) != len(header):
             raise CompareError([f"{source}:{n}: expected {len(header)} cells, got {len(cells)}"])
         row = dict(zip(header, cells))
+        if row["id"] in rows:
+            raise CompareError([f"{source}:{n}: duplicate id {row['id']!r}"])
         values = {m: _cell(row[m]) for m in metrics}
         rows[row["id"]] = {k: v for k, v in values.items() if v is not None}
     return MetricTable(source=source, kind="sweep", rows=rows)
@@ -275,7 +282,7 @@ class Comparison:
                 lines.append("| " + " | ".join(cells) + " |")
             lines.append("")
         improved = sum(e.verdict == "improved" for e in self.entries)
-        metrics = len({e.metric for e in self.entries})
+        metrics = len({e.metric for e in self.entries} - {"(point)"})
         n_reg = len(self.regressions)
         summary = (f"{n_reg} regression{'s' if n_reg != 1 else ''}, {improved} improved, "
                    f"{sum(e.changed for e in self.entries)} changed of {len(self.entries)} compared values "
@@ -311,13 +318,18 @@ def _judge(metric: str, base: Any, new: Any, tol: Tolerance) -> tuple[str, bool]
     if new is None:
         return "disappeared", True
     if metric == "status" or not (isinstance(base, float) and isinstance(new, float)):
-        return ("ok", False) if base == new else ("changed", True)
+        same = base == new or (_is_nan(base) and _is_nan(new))  # null status on both sides
+        return ("ok", False) if same else ("changed", True)
     if math.isnan(base) or math.isnan(new):
         if math.isnan(base) and math.isnan(new):
             return "ok", False
         return ("became NaN", True) if math.isnan(new) else ("now finite", False)
     if tol.within(base, new):
         return "ok", False
+    if tol.direction == "info":
+        return "changed", False  # reported, judged through another metric
+    if not (math.isfinite(base) and math.isfinite(new)):
+        return "changed", True  # to or from an infinity: no direction makes that an improvement
     if tol.direction == "equal":
         return "changed", True
     if tol.direction == "closer_to_zero":

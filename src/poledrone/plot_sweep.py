@@ -126,7 +126,8 @@ def read_sweep(sweep_dir: str | Path) -> Sweep:
     raw = [dict(zip(columns, cells)) for cells in table[1:] if len(cells) == len(columns)]
     if "status" not in columns:
         raise PlotError(f"{csv_path}: no 'status' column")
-    swept = [c for c in columns if "." in c and c.split(".")[0] in _SECTIONS and not is_metric(c)]
+    # a swept column is a config key path (a whole section such as `reference` counts too)
+    swept = [c for c in columns if c.split(".")[0] in _SECTIONS and not is_metric(c)]
     metrics = [c for c in columns if c not in META and c not in swept]
     rows = []
     for r in raw:
@@ -162,6 +163,11 @@ def _groups(sweep: Sweep, keys: list[str]) -> list[tuple[str, list[dict]]]:
     for r in sweep.rows:
         out.setdefault(tuple(r[k] for k in keys), []).append(r)
     return [(", ".join(f"{short(k)}={_fmt(v)}" for k, v in zip(keys, vals)), rows) for vals, rows in out.items()]
+
+
+def _follows(sweep: Sweep, key: str, x: str) -> bool:
+    """Whether ``key`` is a function of ``x`` over the rows (zipped with it)."""
+    return len({(r[x], r[key]) for r in sweep.rows}) == len({r[x] for r in sweep.rows})
 
 
 def _fmt(v) -> str:
@@ -200,7 +206,8 @@ def _mark_failed(ax, xs, ys, statuses, *, heat: bool = False) -> None:
 def _line_figure(sweep: Sweep, metric: str, x: str):
     fig = new_figure()
     ax = fig.subplots()
-    others = [k for k in sweep.varying if k != x]
+    # keys that vary with x in lockstep (a --zip grid) are not separate lines
+    others = [k for k in sweep.varying if k != x and not _follows(sweep, k, x)]
     numeric = sweep.numeric(x)
     levels = sweep.levels(x)
     pos = (lambda v: v) if numeric else (lambda v: float(levels.index(v)))

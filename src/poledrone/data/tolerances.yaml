@@ -6,6 +6,7 @@
 #   higher          higher is better
 #   closer_to_zero  a smaller magnitude is better (signed errors such as a phase lag)
 #   equal           any change is a regression
+#   info            a change is reported but never a regression (judged via another metric)
 # Keys are metric names as `run --json` and metrics.csv spell them (nested ones dotted);
 # `*` and `?` are wildcards (observer_rms_error.*).  An entry gives only the fields it
 # changes; the rest come from `default`.  In an override file, an entry is merged over
@@ -31,7 +32,7 @@ metrics:
   max_abs_torque_Nm: {atol: 1.0e-12}
 
   # tracking in the evaluation window (m, %, deg)
-  mean_radius_m: {direction: equal}      # judged by radius_error_pct
+  mean_radius_m: {direction: info}       # reported; judged through radius_error_pct
   radius_error_pct: {atol: 1.0e-6, direction: closer_to_zero}
   phase_lag_deg: {atol: 1.0e-6, direction: closer_to_zero}
 
