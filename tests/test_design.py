@@ -30,7 +30,7 @@ from poledrone.design import (
 )
 from poledrone.loader import config_from_dict
 from poledrone.plant import linearize
-from poledrone.shaping import filter_bank, weight_filter
+from poledrone.shaping import weight_filter
 
 OMEGAS = np.array([0.1, 1.0, 2.5, 7.0, 40.0, 666.0, 5000.0])
 

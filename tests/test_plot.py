@@ -14,14 +14,9 @@ from poledrone.cli import app
 from poledrone.experiment import run_experiment
 from poledrone.io import read_traces
 from poledrone.loader import config_from_dict
-from poledrone.plot import (
-    PlotError,
-    observer_comparison_figure,
-    plot_observer_comparison,
-    plot_run,
-    run_figures,
-    save_figure,
-)
+from poledrone.figures import PlotError, save_figure
+from poledrone.plot import plot_run, run_figures
+from poledrone.plot_observer import observer_comparison_figure, plot_observer_comparison
 from poledrone.plot_sweep import sweep_figures
 from poledrone.plot_weights import weight_figures
 

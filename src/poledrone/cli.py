@@ -323,7 +323,10 @@ def plot(
         "--label", help="--compare-observers: legend label of each run, in order (repeat; default: its poles).")] = None,
 ) -> None:
     """Write figures: a run's (one per topic), a sweep chart, or an observer comparison."""
-    from .plot import FORMATS, PlotError, plot_observer_comparison, plot_run, plot_sweep
+    from .figures import FORMATS, PlotError
+    from .plot import plot_run
+    from .plot_observer import plot_observer_comparison
+    from .plot_sweep import plot_sweep
 
     if fmt not in FORMATS:
         fail(2, f"error: --format {fmt}: choose one of {', '.join(FORMATS)}")
@@ -363,7 +366,7 @@ def plot_weights(
     set_: SetOpt = None,
 ) -> None:
     """Bode diagrams of the configured FS-LQR weights (thesis Figs 4.15-4.22), one panel per distinct filter."""
-    from .plot import FORMATS
+    from .figures import FORMATS
     from .plot_weights import plot_weights as make_plot
 
     if fmt not in FORMATS:

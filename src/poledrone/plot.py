@@ -1,4 +1,4 @@
-"""Figures of a run file, like the thesis's chapter 5, and the helpers every plot shares.
+"""Figures of a run file, like the thesis's chapter 5 (one per topic).
 
 ``run_figures(path)`` builds one matplotlib Figure per topic from an HDF5 run file
 (:mod:`poledrone.io` layout) and ``plot_run`` saves them as ``<run-stem>_<topic>.<fmt>``:
@@ -21,7 +21,7 @@ with gid ``"window"``) and, when the run stopped early, marks the stop with a ve
 line (gid ``"early_stop"``).  Each data line's gid is the signal it draws (``"x"``,
 ``"x_ref"``, ``"a_hat"``, ...), so tests and scripts can find it without pixels.
 
-Figures are built on ``matplotlib.figure.Figure`` (no pyplot state) with the Agg backend,
+Figures are built with :mod:`poledrone.figures` (no pyplot state, Agg backend),
 under matplotlib's default style, and saved without dates or software stamps (PNGs as
 256-colour palette images, a third of the size), so the same input gives the same bytes.
 matplotlib is imported only when a figure is made.
@@ -29,23 +29,13 @@ matplotlib is imported only when a figure is made.
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-FORMATS = ("png", "svg", "pdf")
-DPI = 100
-_METADATA = {
-    "png": {"Software": None},
-    "svg": {"Date": None},
-    "pdf": {"CreationDate": None, "ModDate": None},
-}
-_RC = {"svg.hashsalt": "poledrone", "svg.fonttype": "path", "pdf.fonttype": 42, "figure.dpi": DPI}
+from .figures import PlotError, check_format, new_figure, save_figures, style
 
 # thesis figure numbers per topic: (set-point, circle); the plain LQR's x/y is Fig. 5.18
 _THESIS_FIG = {
@@ -54,89 +44,6 @@ _THESIS_FIG = {
     "observer": ("Figs 5.2–5.5", "Figs 5.2–5.5"),
 }
 
-
-class PlotError(ValueError):
-    """The input cannot be plotted (missing file, unknown metric, ...): a usage problem."""
-
-
-# --------------------------------------------------------------------------- shared helpers
-def _mpl():
-    """Import matplotlib lazily, on the Agg backend; returns the Figure class."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-
-    return Figure
-
-
-@contextlib.contextmanager
-def style():
-    """matplotlib's default style plus :data:`_RC`: a user's matplotlibrc changes nothing.
-
-    Wrap the whole construction of a figure (axes read rcParams when created) and its saving.
-    """
-    _mpl()
-    import matplotlib
-    import matplotlib.style
-
-    with matplotlib.style.context("default"), matplotlib.rc_context(_RC):
-        yield
-
-
-def new_figure(*, figsize=(8.0, 5.0)):
-    """A constrained-layout Figure (call inside :func:`style`)."""
-    return _mpl()(figsize=figsize, dpi=DPI, layout="constrained")
-
-
-def check_format(fmt: str) -> str:
-    if fmt not in FORMATS:
-        raise PlotError(f"unknown figure format '{fmt}' (choose one of {', '.join(FORMATS)})")
-    return fmt
-
-
-def save_figure(fig, path: str | Path, *, fmt: str = "png") -> Path:
-    """Save ``fig`` reproducibly (no dates, no software stamp) and atomically; returns the path."""
-    check_format(fmt)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        with style():
-            if fmt == "png":
-                _save_png(fig, tmp)
-            else:
-                fig.savefig(tmp, format=fmt, dpi=DPI, metadata=_METADATA[fmt])
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def _save_png(fig, path) -> None:
-    """PNG as a 256-colour palette image: a third of the size of matplotlib's RGBA, and it
-    looks the same (figures are flat colours plus antialiasing).  No text chunks."""
-    import io
-
-    from PIL import Image
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, metadata=_METADATA["png"])
-    buf.seek(0)
-    with Image.open(buf) as im:
-        pal = im.convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
-    pal.save(path, format="png", optimize=True, dpi=(DPI, DPI))
-
-
-def save_figures(figures: dict, *, out_dir: str | Path, stem: str, fmt: str = "png") -> list[Path]:
-    """Save ``{topic: Figure}`` as ``out_dir/<stem>_<topic>.<fmt>``, in order."""
-    check_format(fmt)
-    return [save_figure(fig, Path(out_dir) / f"{stem}_{topic}.{fmt}", fmt=fmt) for topic, fig in figures.items()]
 
 
 # --------------------------------------------------------------------------- run files
@@ -218,7 +125,7 @@ def pole_angles_deg(run: RunData) -> dict[str, np.ndarray]:
     }
 
 
-def _stop_label(run: RunData) -> str:
+def stop_label(run: RunData) -> str:
     return f"{run.status.replace('_', ' ')} at t = {run.end_time:.3f} s"
 
 
@@ -227,7 +134,7 @@ def _time_axis(ax, run: RunData, *, ylabel: str, legend: bool = True) -> None:
     ax.axvspan(run.window_start, run.duration, color="0.88", lw=0, zorder=0, gid="window",
                label="evaluation window")
     if run.stopped:
-        ax.axvline(run.end_time, color="C3", ls="--", lw=1.2, gid="early_stop", label=_stop_label(run))
+        ax.axvline(run.end_time, color="C3", ls="--", lw=1.2, gid="early_stop", label=stop_label(run))
     ax.set_xlim(0.0, run.duration)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(ylabel)
@@ -236,7 +143,7 @@ def _time_axis(ax, run: RunData, *, ylabel: str, legend: bool = True) -> None:
         ax.legend(loc="best", fontsize="small")
 
 
-def _line(ax, x, y, *, gid: str, **kw):
+def draw_line(ax, x, y, *, gid: str, **kw):
     (line,) = ax.plot(x, y, **kw)
     line.set_gid(gid)
     return line
@@ -250,7 +157,7 @@ def _title(fig, run: RunData, topic: str, text: str) -> None:
     elif figs and run.reference_kind in ("setpoint", "circle"):
         num = figs[run.reference_kind == "circle"]
     cite = f" (cf. thesis {num})" if num else ""
-    status = "" if not run.stopped else f" — stopped: {_stop_label(run)}"
+    status = "" if not run.stopped else f" — stopped: {stop_label(run)}"
     fig.suptitle(f"{run.name}: {text}{cite}{status}", fontsize="medium")
 
 
@@ -259,8 +166,8 @@ def _fig_xy(run: RunData):
     axes = fig.subplots(2, 1)
     t, s = run.time, run.signals
     for ax, p in zip(axes, "xy"):
-        _line(ax, t, s[f"{p}_ref"], gid=f"{p}_ref", color="k", ls="--", lw=1.0, label=f"{p} reference")
-        _line(ax, t, s[p], gid=p, color="C0", label=p)
+        draw_line(ax, t, s[f"{p}_ref"], gid=f"{p}_ref", color="k", ls="--", lw=1.0, label=f"{p} reference")
+        draw_line(ax, t, s[p], gid=p, color="C0", label=p)
         _time_axis(ax, run, ylabel=f"{p} [m]")
     _title(fig, run, "xy", "x and y against their references")
     return fig
@@ -270,10 +177,10 @@ def _fig_z_roll(run: RunData):
     fig = new_figure()
     ax_z, ax_r = fig.subplots(2, 1)
     t, s = run.time, run.signals
-    _line(ax_z, t, s["z_ref"], gid="z_ref", color="k", ls="--", lw=1.0, label="z reference")
-    _line(ax_z, t, s["z"], gid="z", color="C0", label="z")
+    draw_line(ax_z, t, s["z_ref"], gid="z_ref", color="k", ls="--", lw=1.0, label="z reference")
+    draw_line(ax_z, t, s["z"], gid="z", color="C0", label="z")
     _time_axis(ax_z, run, ylabel="z [m]")
-    _line(ax_r, t, np.degrees(s["roll"]), gid="roll", color="C1", label="roll φ")
+    draw_line(ax_r, t, np.degrees(s["roll"]), gid="roll", color="C1", label="roll φ")
     _time_axis(ax_r, run, ylabel="roll φ [deg]")
     _title(fig, run, "z_roll", "height and roll")
     return fig
@@ -283,9 +190,9 @@ def _fig_pitch_yaw(run: RunData):
     fig = new_figure()
     ax_p, ax_y = fig.subplots(2, 1)
     t, s = run.time, run.signals
-    _line(ax_p, t, np.degrees(s["pitch"]), gid="pitch", color="C2", label="pitch θ")
+    draw_line(ax_p, t, np.degrees(s["pitch"]), gid="pitch", color="C2", label="pitch θ")
     _time_axis(ax_p, run, ylabel="pitch θ [deg]")
-    _line(ax_y, t, np.degrees(s["yaw"]), gid="yaw", color="C4", label="yaw ψ")
+    draw_line(ax_y, t, np.degrees(s["yaw"]), gid="yaw", color="C4", label="yaw ψ")
     _time_axis(ax_y, run, ylabel="yaw ψ [deg]")
     _title(fig, run, "pitch_yaw", "pitch and yaw")
     return fig
@@ -295,14 +202,14 @@ def _fig_pole(run: RunData):
     fig = new_figure(figsize=(8.0, 7.0))
     ax_a, ax_b, ax_t = fig.subplots(3, 1)
     t, s = run.time, run.signals
-    _line(ax_a, t, s["a"], gid="a", color="C0", label="a")
+    draw_line(ax_a, t, s["a"], gid="a", color="C0", label="a")
     _time_axis(ax_a, run, ylabel="a [m]")
-    _line(ax_b, t, s["b"], gid="b", color="C1", label="b")
+    draw_line(ax_b, t, s["b"], gid="b", color="C1", label="b")
     _time_axis(ax_b, run, ylabel="b [m]")
     ang = pole_angles_deg(run)
-    _line(ax_t, t, ang["pole_tilt"], gid="pole_tilt", color="k", label="tilt asin(√(a²+b²)/L)")
-    _line(ax_t, t, ang["pole_axis_a"], gid="pole_axis_a", color="C0", lw=0.9, label="asin(a/L)")
-    _line(ax_t, t, ang["pole_axis_b"], gid="pole_axis_b", color="C1", lw=0.9, label="asin(b/L) (thesis)")
+    draw_line(ax_t, t, ang["pole_tilt"], gid="pole_tilt", color="k", label="tilt asin(√(a²+b²)/L)")
+    draw_line(ax_t, t, ang["pole_axis_a"], gid="pole_axis_a", color="C0", lw=0.9, label="asin(a/L)")
+    draw_line(ax_t, t, ang["pole_axis_b"], gid="pole_axis_b", color="C1", lw=0.9, label="asin(b/L) (thesis)")
     _time_axis(ax_t, run, ylabel="pole angle [deg]")
     _title(fig, run, "pole", f"pole offsets a, b and tilt (L = {run.pole_length:g} m)")
     return fig
@@ -312,17 +219,17 @@ def _fig_topview(run: RunData):
     fig = new_figure(figsize=(6.5, 6.0))
     ax = fig.subplots()
     t, s = run.time, run.signals
-    _line(ax, s["x_ref"], s["y_ref"], gid="ref_path", color="k", ls="--", lw=1.0, label="reference")
-    _line(ax, s["x"], s["y"], gid="path", color="C0", lw=1.0, label="drone path")
+    draw_line(ax, s["x_ref"], s["y_ref"], gid="ref_path", color="k", ls="--", lw=1.0, label="reference")
+    draw_line(ax, s["x"], s["y"], gid="path", color="C0", lw=1.0, label="drone path")
     win = t >= run.window_start - 1e-12
     if np.any(win):
-        _line(ax, s["x"][win], s["y"][win], gid="path_window", color="C0", lw=2.5,
+        draw_line(ax, s["x"][win], s["y"][win], gid="path_window", color="C0", lw=2.5,
               label=f"path in evaluation window (t ≥ {run.window_start:g} s)")
     if t.size:
-        _line(ax, s["x"][:1], s["y"][:1], gid="start", ls="none", marker="o", color="C2", label="start")
+        draw_line(ax, s["x"][:1], s["y"][:1], gid="start", ls="none", marker="o", color="C2", label="start")
     if run.stopped and t.size:
-        _line(ax, s["x"][-1:], s["y"][-1:], gid="early_stop", ls="none", marker="X", ms=10, color="C3",
-              label=_stop_label(run))
+        draw_line(ax, s["x"][-1:], s["y"][-1:], gid="early_stop", ls="none", marker="X", ms=10, color="C3",
+              label=stop_label(run))
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -336,19 +243,19 @@ def _fig_inputs(run: RunData):
     fig = new_figure()
     ax_t, ax_q = fig.subplots(2, 1)
     t, s = run.time, run.signals
-    _line(ax_t, t, s["thrust"], gid="thrust", color="C0", label="thrust")
+    draw_line(ax_t, t, s["thrust"], gid="thrust", color="C0", label="thrust")
     if "du_thrust" in s and t.size:
         hover = s["thrust"] - s["du_thrust"]
-        _line(ax_t, t, hover, gid="hover_thrust", color="k", ls=":", lw=1.0, label="hover thrust")
+        draw_line(ax_t, t, hover, gid="hover_thrust", color="k", ls=":", lw=1.0, label="hover thrust")
     _time_axis(ax_t, run, ylabel="thrust [N]")
     for k, name in enumerate(("tau_x", "tau_y", "tau_z")):
-        _line(ax_q, t, s[name], gid=name, color=f"C{k + 1}", label=name.replace("tau_", "τ_"))
+        draw_line(ax_q, t, s[name], gid=name, color=f"C{k + 1}", label=name.replace("tau_", "τ_"))
     _time_axis(ax_q, run, ylabel="torque [N m]")
     _title(fig, run, "inputs", "thrust and torques")
     return fig
 
 
-_OBS_UNITS = {"a": "m", "va": "m/s", "b": "m", "vb": "m/s"}
+OBS_UNITS = {"a": "m", "va": "m/s", "b": "m", "vb": "m/s"}
 
 
 def _fig_observer(run: RunData):
@@ -356,9 +263,9 @@ def _fig_observer(run: RunData):
     axes = fig.subplots(2, 2)
     t, s = run.time, run.signals
     for ax, name in zip(axes.flat, ("a", "va", "b", "vb")):
-        _line(ax, t, s[name], gid=name, color="k", lw=1.5, label=f"{name} (true)")
-        _line(ax, t, s[f"{name}_hat"], gid=f"{name}_hat", color="C3", lw=1.0, label=f"{name} estimate")
-        _time_axis(ax, run, ylabel=f"{name} [{_OBS_UNITS[name]}]")
+        draw_line(ax, t, s[name], gid=name, color="k", lw=1.5, label=f"{name} (true)")
+        draw_line(ax, t, s[f"{name}_hat"], gid=f"{name}_hat", color="C3", lw=1.0, label=f"{name} estimate")
+        _time_axis(ax, run, ylabel=f"{name} [{OBS_UNITS[name]}]")
     _title(fig, run, "observer", f"{run.observer_label()}: estimates against the true state")
     return fig
 
@@ -393,80 +300,3 @@ def plot_run(path: str | Path, *, out_dir: str | Path | None = None, fmt: str = 
 
 
 # --------------------------------------------------------------------------- observer comparison
-def observer_comparison_figure(paths, *, labels=None):
-    """a, va, b, vb: the true state and each run's estimate on one figure (thesis Figs 5.2–5.5).
-
-    The runs should differ only in their observer (e.g. poles {-1,-2,-5,-12} against
-    {-10,-20,-50,-120}); the true state is drawn once (gid ``"a"``) when the runs agree on
-    it, else once per run (gid ``"a:<k>"``).  Estimates have gid ``"a_hat:<k>"``.
-    """
-    runs = [read_run(p) for p in paths]
-    if len(runs) < 2:
-        raise PlotError("--compare-observers needs two or more run files")
-    for r in runs:
-        if not r.has_observer:
-            raise PlotError(f"{r.path}: the run has no observer estimates")
-    labels = list(labels) if labels else [r.observer_label() for r in runs]
-    if len(labels) != len(runs):
-        raise PlotError(f"{len(labels)} labels for {len(runs)} runs")
-    with style():
-        return _comparison(runs, labels)
-
-
-_EST_COLORS = ("C3", "C0", "C2", "C4", "C1")
-
-
-def _comparison(runs: list[RunData], labels: list[str]):
-    first = runs[0]
-    fig = new_figure(figsize=(9.0, 6.5))
-    axes = fig.subplots(2, 2)
-    for ax, name in zip(axes.flat, ("a", "va", "b", "vb")):
-        n = min(r.time.size for r in runs)
-        same = all(np.allclose(r.signals[name][:n], first.signals[name][:n], rtol=1e-9, atol=1e-12)
-                   and r.time.size == first.time.size for r in runs)
-        # the true state on top; earlier runs' estimates over later ones (a noisy fast observer
-        # would otherwise hide everything)
-        if same:
-            _line(ax, first.time, first.signals[name], gid=name, color="k", lw=1.6, zorder=3, label="true state")
-        for k, (r, label) in enumerate(zip(runs, labels)):
-            if not same:
-                _line(ax, r.time, r.signals[name], gid=f"{name}:{k}", color="k", lw=1.6, zorder=3,
-                      ls=("-", "--", "-.", ":")[k % 4], label=f"true state, {label}")
-            _line(ax, r.time, r.signals[f"{name}_hat"], gid=f"{name}_hat:{k}", color=_EST_COLORS[k % len(_EST_COLORS)],
-                  lw=1.0, zorder=2.5 - 0.1 * k, label=f"estimate, {label}")
-        ax.axvspan(first.window_start, first.duration, color="0.88", lw=0, zorder=0, gid="window",
-                   label="evaluation window")
-        for r in runs:
-            if r.stopped:
-                ax.axvline(r.end_time, color="C3", ls="--", lw=1.2, gid="early_stop", label=f"{r.name}: {_stop_label(r)}")
-        ax.set_xlim(0.0, max(r.duration for r in runs))
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel(f"{name} [{_OBS_UNITS[name]}]")
-        ax.grid(True, alpha=0.3)
-    handles, names = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, names, loc="outside lower center", ncols=min(3, len(names)), fontsize="small")
-    fig.suptitle("observer comparison: " + " vs ".join(r.name for r in runs) + " (cf. thesis Figs 5.2–5.5)",
-                 fontsize="medium")
-    return fig
-
-
-def plot_observer_comparison(paths, *, labels=None, out: str | Path, fmt: str | None = None) -> Path:
-    """Write :func:`observer_comparison_figure` to the file ``out`` (format from its suffix)."""
-    out = Path(out)
-    fmt = check_format(fmt or out.suffix.lstrip(".") or "png")
-    return save_figure(observer_comparison_figure(paths, labels=labels), out, fmt=fmt)
-
-
-# --------------------------------------------------------------------------- other modules
-def plot_weights(config, *, out_dir: str | Path, fmt: str = "png") -> list[Path]:
-    """Bode diagrams of the configured weights; see :mod:`poledrone.plot_weights`."""
-    from .plot_weights import plot_weights as _plot
-
-    return _plot(config, out_dir=out_dir, fmt=fmt)
-
-
-def plot_sweep(sweep_dir, *, metric: str, x=None, y=None, out_dir=None, fmt: str = "png") -> list[Path]:
-    """A metric across a sweep; see :mod:`poledrone.plot_sweep`."""
-    from .plot_sweep import plot_sweep as _plot
-
-    return _plot(sweep_dir, metric=metric, x=x, y=y, out_dir=out_dir, fmt=fmt)

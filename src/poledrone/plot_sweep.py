@@ -29,13 +29,13 @@ import numpy as np
 from .config import ExperimentConfig
 from .metrics import Metrics
 from .plant import STATE_NAMES, STATE_UNITS
-from .plot import PlotError, check_format, new_figure, save_figures, style
+from .figures import PlotError, check_format, new_figure, save_figures, style
+from .plot import OBS_UNITS
 
 META = ("id", "status", "error")
 METRIC_NAMES = frozenset(f.name for f in fields(Metrics)) - {"status", "observer_rms_error"}
 _SECTIONS = frozenset(ExperimentConfig.model_fields) - {"sweep", "name"}
 _SUFFIX_UNITS = {"_deg": "deg", "_m": "m", "_pct": "%", "_Nm": "N m", "_N": "N", "_s": "s"}
-_OBS_UNITS = {"a": "m", "va": "m/s", "b": "m", "vb": "m/s"}
 _KEY_UNITS = {
     "omega": "rad/s", "radius": "m", "height": "m", "pole_length": "m", "mass": "kg", "gravity": "m/s²",
     "duration": "s", "dt": "s", "metrics_from": "s", "sample_time": "s", "zero_tau": "s", "pole_tau": "s",
@@ -50,7 +50,7 @@ def is_metric(column: str) -> bool:
 
 def metric_unit(metric: str) -> str | None:
     if metric.startswith("observer_rms_error."):
-        return _OBS_UNITS.get(metric.split(".", 1)[1])
+        return OBS_UNITS.get(metric.split(".", 1)[1])
     if metric == "control_energy":
         return "∫|δu|² dt, SI"
     for suffix, unit in _SUFFIX_UNITS.items():

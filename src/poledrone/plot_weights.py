@@ -17,7 +17,7 @@ import numpy as np
 
 from .config import INPUT_NAMES, STATE_NAMES, ExperimentConfig, FSLQRConfig
 from .plant import INPUT_UNITS, STATE_UNITS
-from .plot import check_format, new_figure, save_figures, style
+from .figures import check_format, new_figure, save_figures, style
 from .shaping import Filter, weight_filter
 
 
