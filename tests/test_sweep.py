@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -20,10 +21,11 @@ from conftest import CONFIGS, short
 from poledrone.cli import app
 from poledrone.design import design
 from poledrone.experiment import run_experiment
-from poledrone.grid import config_id, parse_values
+from poledrone.grid import MAX_POINTS, MAX_VALUES, Axis, config_id, expand, make_axes, parse_grid_option, parse_values
 from poledrone.loader import ConfigError, load_config
+from poledrone.progress import LineReporter
 from poledrone.simulate import fastest_mode, loop_matrices, substeps_for
-from poledrone.sweep import SweepError, SweepInterrupted, plan_sweep, run_sweep
+from poledrone.sweep import SweepError, SweepInterrupted, merged_grid, plan_sweep, run_sweep
 from poledrone.table import applicable_metrics, read_rows
 
 runner = CliRunner()
@@ -74,7 +76,11 @@ def invoke(*args):
     ("[-1,-2,-5,-12],[-10,-20,-50,-120]", [[-1, -2, -5, -12], [-10, -20, -50, -120]]),
     ("state, observer", ["state", "observer"]),
     ("linspace(0, 1, 5)", [0.0, 0.25, 0.5, 0.75, 1.0]),
-    ("linspace(100, 1600, 16)", [100.0 * k for k in range(1, 17)]),
+    ("linspace(100, 1600, 16)", [100 * k for k in range(1, 17)]),  # integer arguments, integral values: ints
+    ("linspace(1, 3, 3)", [1, 2, 3]),
+    ("linspace(5, 5, 1)", [5]),
+    ("linspace(0, 10, 4)", [0.0, 3.33333333333, 6.66666666667, 10.0]),
+    ("linspace(0.5, 2.5, 3)", [0.5, 1.5, 2.5]),
     ("logspace(0, 2, 3)", [1.0, 10.0, 100.0]),
     ("range(1, 4)", [1, 2, 3]),
     ("range(3)", [0, 1, 2]),
@@ -96,11 +102,61 @@ def test_value_forms(text, values):
     ("range(1, 0)", "no values"),
     ("", "no values"),
     ("[1, 2", "YAML"),
+    # non-finite arguments or values
+    ("range(0, inf, 1)", "finite"),
+    ("range(-inf, 0)", "finite"),
+    ("linspace(0, nan, 3)", "finite"),
+    ("linspace(0, 1, inf)", "finite"),
+    ("logspace(0, 400, 3)", "not finite"),
+    # more values than a path may have: refused before anything is built
+    (f"linspace(0, 1, {MAX_VALUES + 1})", f"more than the {MAX_VALUES} allowed"),
+    ("linspace(0.1, 1, 1e6)", "1000000 values, more than"),
+    ("logspace(0, 1, 1e300)", "allowed per path"),
+    ("range(0, 1, 9e-6)", "111112 values, more than"),
+    ("range(0, 1, 1e-9)", "1000000000 values, more than"),
+    ("range(0, 1e300, 1e-300)", "more values than the 100000 allowed per path"),
 ])
 def test_bad_value_forms(text, words):
     with pytest.raises(ConfigError) as err:
         parse_values(text, where=f"--grid plant.mass={text}")
     assert words in err.value.problems[0] and err.value.problems[0].startswith("--grid plant.mass=")
+
+
+def test_integral_linspace_and_range_values_are_ints_for_integer_keys():
+    plan = plan_sweep(short(duration=0.2), grid=["noise.seed=linspace(1, 3, 3)"])
+    assert [p.config.noise.seed for p in plan.points] == [1, 2, 3]
+    assert [dict(p.values)["noise.seed"] for p in plan.points] == [1, 2, 3]
+    assert plan_sweep(short(duration=0.2), grid=["noise.seed=range(1, 3)"]).points[1].config.noise.seed == 2
+    assert parse_values("range(0, 30000000000000000001, 10000000000000000000)")[-1] == 20000000000000000000  # exact
+
+
+def test_grid_sizes_are_capped_before_expanding(monkeypatch):
+    axes = (Axis(path=("plant", "mass"), values=tuple(range(400))),
+            Axis(path=("plant", "pole_length"), values=tuple(range(400))))
+    with pytest.raises(ConfigError) as err:
+        expand(axes)  # 160000 points
+    assert err.value.problems == [f"sweep: the grid has 160000 points (400 x 400), more than the {MAX_POINTS} allowed"]
+    assert len(expand(axes, zip_=True)) == 400
+    with pytest.raises(ConfigError) as err:
+        make_axes({"plant.mass": list(range(MAX_VALUES + 1))})
+    assert "sweep.grid.plant.mass" in err.value.problems[0] and "more than" in err.value.problems[0]
+    r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=linspace(0.1,1,1e6)", "--workers", "1")
+    assert r.exit_code == 2 and r.stderr.count("\n") == 1 and "more than the 100000 allowed" in r.stderr
+    monkeypatch.setattr("poledrone.grid.MAX_VALUES", 3)  # a comma list (a long YAML list is slow to parse)
+    with pytest.raises(ConfigError) as err:
+        parse_values("1,2,3,4", where="--grid plant.mass=1,2,3,4")
+    assert err.value.problems == ["--grid plant.mass=1,2,3,4: 4 values, more than the 3 allowed per path"]
+
+
+@pytest.mark.parametrize("option", ["name=a,b", "name.x=1", "sweep.zip=true", "sweep=1"])
+def test_name_and_sweep_cannot_be_swept(option):
+    with pytest.raises(ConfigError) as err:
+        parse_grid_option(option)
+    assert err.value.problems[0].startswith(f"--grid {option}: ") and "cannot be swept" in err.value.problems[0]
+    with pytest.raises(ConfigError) as err:
+        make_axes({option.split("=")[0]: [1, 2]})
+    assert "cannot be swept" in err.value.problems[0]
+    assert parse_grid_option("plant.name_like=1") == ("plant.name_like", [1])  # only the top-level keys
 
 
 def test_product_expansion_first_path_slowest():
@@ -179,6 +235,65 @@ def test_design_failed_row_and_the_sweep_goes_on(tmp_path):
     ok = [row for row in rows if row["status"] == "completed"]
     assert len(ok) == 1 and ok[0]["error"] == "" and float(ok[0]["rms_position_error_m"]) > 0
     assert "status: completed 1, design_failed 1" in r.stdout
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_any_error_of_a_point_is_a_row_and_the_sweep_goes_on(tmp_path):
+    # weights up to 1e300: the Riccati solver meets infs (a ValueError, not a DesignError)
+    outcome = sweep(short(duration=0.2), tmp_path / "s", grid=["controller.state_weights.vx=logspace(0, 300, 7)"])
+    rows = table(tmp_path / "s")
+    assert len(rows) == 7 and outcome.counts()["completed"] >= 1
+    errors = [r["error"] for r in rows.values() if r["status"] == "design_failed"]
+    assert any(e.startswith("ValueError: ") for e in errors), errors
+
+
+def test_prepare_simulate_metrics_and_trace_errors_are_rows(tmp_path, monkeypatch):
+    import poledrone.io
+    import poledrone.metrics
+    import poledrone.simulate
+
+    def mass(config):
+        return round(config.plant.mass, 3)
+
+    prepare, simulate_prepared = poledrone.simulate.prepare, poledrone.simulate.simulate_prepared
+    compute_metrics, write_run = poledrone.metrics.compute_metrics, poledrone.io.write_run
+
+    def bad_prepare(config, d):
+        if mass(config) == 0.6:
+            raise RuntimeError("no\nloop")
+        return prepare(config, d)
+
+    def bad_simulate(runs, **kw):
+        if any(mass(r.config) == 0.7 for r in runs):
+            raise FloatingPointError("blown up")
+        return simulate_prepared(runs, **kw)
+
+    def bad_metrics(result, *, config):
+        if mass(config) == 0.8:
+            raise KeyError("window")
+        return compute_metrics(result, config=config)
+
+    def bad_write(path, *, config, **kw):
+        if mass(config) == 0.9:
+            raise OSError(28, "No space left on device")
+        return write_run(path, config=config, **kw)
+
+    monkeypatch.setattr(poledrone.simulate, "prepare", bad_prepare)
+    monkeypatch.setattr(poledrone.simulate, "simulate_prepared", bad_simulate)
+    monkeypatch.setattr(poledrone.metrics, "compute_metrics", bad_metrics)
+    monkeypatch.setattr(poledrone.io, "write_run", bad_write)
+    out = tmp_path / "s"
+    sweep(short(duration=0.2), out, grid=["plant.mass=0.5,0.6,0.7,0.8,0.9"], batch_size=5, save_traces="all")
+    rows = {r["plant.mass"]: r for r in table(out).values()}
+    assert {m: (r["status"], r["error"]) for m, r in rows.items()} == {
+        "0.5": ("completed", ""),
+        "0.6": ("simulation_failed", "RuntimeError: no loop"),
+        "0.7": ("simulation_failed", "FloatingPointError: blown up"),  # alone; its group mates still ran
+        "0.8": ("simulation_failed", "computing the metrics: KeyError: 'window'"),
+        "0.9": ("completed", "trace file not written: OSError: [Errno 28] No space left on device"),
+    }
+    assert float(rows["0.9"]["rms_position_error_m"]) > 0
+    assert {p.stem for p in out.glob("*.h5")} == {rows["0.5"]["id"]}
 
 
 def test_loop_the_simulator_refuses_is_a_simulation_failed_row(tmp_path):
@@ -290,6 +405,204 @@ def test_ctrl_c_exits_130_and_keeps_the_table(tmp_path):
     base = load_config(CONFIGS / "circle.yaml", overrides=["simulation.duration=3.0"])
     outcome = sweep(base, out, grid=[f"{GAIN_X}=linspace(200, 800, 40)"], resume=True)
     assert outcome.skipped == len(rows) and outcome.ran == 40 - len(rows)
+
+
+def test_second_ctrl_c_during_the_shutdown_still_gives_the_resume_hint(tmp_path, monkeypatch):
+    from poledrone.runners import InProcess
+
+    handler = signal.getsignal(signal.SIGINT)
+
+    def exit_with_a_second_ctrl_c(self, *exc):
+        signal.raise_signal(signal.SIGINT)  # ignored once the sweep is interrupted
+
+    monkeypatch.setattr(InProcess, "__exit__", exit_with_a_second_ctrl_c)
+    try:
+        sweep(short(duration=0.2), tmp_path / "s", grid=["plant.mass=0.5,0.6,0.7"], batch_size=1,
+              reporter=Quiet(stop_after=1))
+    except KeyboardInterrupt as exc:  # a bare KeyboardInterrupt would stop pytest itself: catch it
+        caught = exc
+    assert isinstance(caught, SweepInterrupted), repr(caught)
+    assert "1 of 3 points are in" in str(caught) and "run the same command again to resume" in str(caught)
+    assert signal.getsignal(signal.SIGINT) is handler  # restored after the sweep
+
+
+class _InterruptWhenWriting(Quiet):
+    """Sends Ctrl-C to the main thread once a worker is inside io.write_run (the flag file exists)."""
+
+    def __init__(self, flag: Path):
+        super().__init__()
+        self.flag = flag
+
+    def start(self, **kw):
+        super().start(**kw)
+        main = threading.main_thread().ident
+
+        def watch():
+            deadline = time.monotonic() + 60
+            while not self.flag.exists() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            signal.pthread_kill(main, signal.SIGINT)
+
+        threading.Thread(target=watch, daemon=True).start()
+
+
+@pytest.mark.parametrize("stuck", [False, True], ids=["worker-unwinds", "worker-killed"])
+def test_ctrl_c_with_a_pool_leaves_no_partial_trace_files(tmp_path, monkeypatch, stuck):
+    import poledrone.io
+    import poledrone.runners
+
+    flag = tmp_path / "writing"
+
+    def slow_write(f, **kw):  # inherited by the forked workers: the .tmp file exists while this sleeps
+        if stuck:  # a worker that cannot see SIGTERM (as inside compiled code): the parent kills it
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+        flag.touch()
+        time.sleep(60)
+
+    monkeypatch.setattr(poledrone.io, "_write", slow_write)
+    if stuck:
+        monkeypatch.setattr(poledrone.runners, "TERMINATE_GRACE_S", 0.5, raising=False)
+    else:  # only the worker's own SIGTERM handler may clean up
+        monkeypatch.setattr(poledrone.runners, "PARTIAL_TRACES", "no-such-file", raising=False)
+    out = tmp_path / "s"
+    t0 = time.monotonic()
+    with pytest.raises(SweepInterrupted):
+        sweep(short(duration=0.2), out, grid=["plant.mass=0.5,0.6,0.7,0.8"], workers=2, batch_size=1,
+              save_traces="all", reporter=_InterruptWhenWriting(flag))
+    assert time.monotonic() - t0 < 30
+    assert flag.exists() and not [p.name for p in out.iterdir() if p.suffix == ".tmp"]
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and b"poledrone" in cmdline:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def test_killed_pool_worker_is_a_one_line_error_not_a_hang(tmp_path):
+    out = tmp_path / "s"
+    args = [sys.executable, "-m", "poledrone", "sweep", str(CONFIGS / "circle.yaml"),
+            "--grid", f"{GAIN_X}=linspace(200, 800, 40)", "--set", "simulation.duration=1.0",
+            "--workers", "2", "--batch-size", "1", "--out", str(out)]
+    proc = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        path = out / "metrics.csv"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if path.exists() and path.read_text().count("\n") >= 2:
+                break
+            time.sleep(0.02)
+        workers = _children(proc.pid)
+        assert workers, "no worker process found"
+        os.kill(workers[0], signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=60)  # multiprocessing.Pool waited here forever
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 1, (stdout, stderr)
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: cannot simulate: a sweep worker process died"), stderr
+    assert "points are in" in lines[0] and lines[0].endswith("run the same command again to resume")
+    header, rows = read_rows(path)
+    assert path.read_text().endswith("\n") and 1 <= len(rows) < 40
+    assert not _children(proc.pid)
+
+
+def test_closed_stdout_does_not_stop_the_sweep(tmp_path):
+    class Pipe:
+        """A stream whose reader leaves after two lines."""
+
+        def __init__(self):
+            self.lines = 0
+
+        def write(self, text):
+            if self.lines >= 2:
+                raise BrokenPipeError(32, "Broken pipe")
+            self.lines += text.count("\n")
+
+        def flush(self):
+            pass
+
+    reporter = LineReporter(Pipe())
+    outcome = sweep(short(duration=0.2), tmp_path / "s", grid=["plant.mass=0.5,0.6,0.7,0.8"], batch_size=1,
+                    reporter=reporter)
+    assert reporter.quiet and outcome.ran == 4 and len(table(tmp_path / "s")) == 4
+
+
+def test_cli_sweep_piped_into_head_completes_the_table(tmp_path):
+    out = tmp_path / "s"
+    cmd = (f"'{sys.executable}' -m poledrone sweep '{CONFIGS / 'circle.yaml'}' --grid 'plant.mass=linspace(0.5, 0.8, 16)'"
+           f" --set simulation.duration=0.3 --workers 1 --batch-size 1 --out '{out}' | head -2 >/dev/null;"
+           " echo \"rc=${PIPESTATUS[0]}\" >&2")
+    r = subprocess.run(["bash", "-c", cmd], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.stderr.strip().splitlines()[-1] == "rc=0", r.stderr
+    assert "Traceback" not in r.stderr and "BrokenPipe" not in r.stderr
+    assert len(table(out)) == 16
+
+
+def test_added_values_extend_sweep_yaml_and_the_counts(tmp_path):
+    base, out = short(duration=0.2), tmp_path / "s"
+    sweep(base, out, grid=["plant.mass=0.5,0.6,0.7"])
+    outcome = sweep(base, out, grid=["plant.mass=0.6,0.8"])
+    assert (outcome.ran, outcome.skipped, len(outcome.rows)) == (1, 1, 2)
+    assert outcome.summary_lines()[0].startswith("sweep test: 2 points (1 run now, 1 already done) in ")
+    spec = yaml.safe_load((out / "sweep.yaml").read_text())
+    assert spec["sweep"] == {"grid": {"plant.mass": [0.5, 0.6, 0.7, 0.8]}, "zip": False}
+    again = sweep(base, out, grid=["plant.mass=0.5"])
+    assert again.summary_lines()[0].startswith("sweep test: 1 points (0 run now, 1 already done) in ")
+    whole = sweep(load_config(out / "sweep.yaml"), out)  # the stored spec holds every point of the table
+    assert (whole.ran, whole.skipped, len(table(out))) == (0, 4, 4)
+    assert yaml.safe_load((out / "sweep.yaml").read_text())["sweep"] == spec["sweep"]
+
+
+def test_merged_grid_of_products_zips_and_both():
+    def plan(grid, zip_=False):
+        return plan_sweep(short(duration=0.2), grid=grid, zip_=zip_)
+
+    new = plan(["plant.mass=0.6,0.7", "plant.pole_length=1.0,1.2"], zip_=True)
+    assert merged_grid(new, None) == ({"plant.mass": [0.6, 0.7], "plant.pole_length": [1.0, 1.2]}, True)
+    zipped = ({"plant.mass": [0.5, 0.6], "plant.pole_length": [1.0, 1.0]}, True)
+    assert merged_grid(new, zipped) == ({"plant.mass": [0.5, 0.6, 0.7], "plant.pole_length": [1.0, 1.0, 1.2]}, True)
+    product = ({"plant.pole_length": [1.0], "plant.mass": [0.5, 1]}, False)  # stored path order kept
+    assert merged_grid(plan(["plant.mass=1.0,0.8", "plant.pole_length=1.0"]), product) == (
+        {"plant.pole_length": [1.0], "plant.mass": [0.5, 1, 0.8]}, False)  # 1.0 is the stored 1
+    assert merged_grid(new, product) == (  # a product and a zip: every point, zipped
+        {"plant.pole_length": [1.0, 1.0, 1.0, 1.2], "plant.mass": [0.5, 1, 0.6, 0.7]}, True)
+    assert merged_grid(plan(["plant.mass=0.5,0.7", "plant.pole_length=1.0,1.2"], zip_=True), product) == (
+        {"plant.pole_length": [1.0, 1.0, 1.2], "plant.mass": [0.5, 1, 0.7]}, True)  # (0.5, 1.0) is there
+    assert merged_grid(plan(["plant.mass=0.6"]), product) == ({"plant.mass": [0.6]}, False)  # other paths: new
+
+
+def test_resume_accepts_points_with_fewer_metric_columns(tmp_path):
+    base, out = short(duration=0.2), tmp_path / "s"
+    first = sweep(base, out, grid=["reference.kind=circle,setpoint", "plant.mass=0.5"])
+    header = read_rows(out / "metrics.csv")[0]
+    assert "mean_radius_m" in header and "settling_time_s" in header
+    outcome = sweep(base, out, grid=["reference.kind=circle", "plant.mass=0.6"])  # circle metrics only
+    assert (outcome.ran, outcome.skipped) == (1, 0)
+    new_header, rows = read_rows(out / "metrics.csv")
+    assert new_header == header and len(rows) == 3
+    row = rows[-1]
+    assert row["plant.mass"] == "0.6" and row["settling_time_s"] == "" and float(row["mean_radius_m"]) > 0
+    assert first.plan.header == header
+    with pytest.raises(SweepError) as err:  # a metric the table has no column for
+        sweep(base, tmp_path / "c", grid=["reference.kind=circle", "plant.mass=0.5"])
+        sweep(base, tmp_path / "c", grid=["reference.kind=setpoint", "plant.mass=0.5"])
+    assert "columns differ" in err.value.problems[0] and "no column for final_position_error_m" in err.value.problems[0]
+
+
+def test_read_rows_ignores_a_last_line_cut_inside_a_character(tmp_path):
+    path = tmp_path / "metrics.csv"
+    path.write_bytes("id,error\na,ok\nb,\u00b5 too small".encode("utf-8")[:-11])  # cut inside the 2-byte \u00b5
+    assert read_rows(path) == (("id", "error"), [{"id": "a", "error": "ok"}])
 
 
 def test_folder_of_another_base_config_is_refused(tmp_path):

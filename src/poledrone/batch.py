@@ -3,8 +3,10 @@
 :func:`make_batches` groups points whose loops very likely share their structure
 (controller shape, observer, reference, dt, duration, noise layout) and cuts the groups
 into batches.  :func:`run_batch` runs in a worker: it designs every point (a
-:class:`~poledrone.design.DesignError` becomes a ``design_failed`` row, a loop the
-simulator refuses to integrate a ``simulation_failed`` row), regroups the
+:class:`~poledrone.design.DesignError`, or any other exception of the design, becomes a
+``design_failed`` row; a loop the simulator refuses to integrate, or any other exception
+while preparing, simulating or measuring it, a ``simulation_failed`` row: one point never
+stops the sweep), regroups the
 designed points exactly by ``simulate.PreparedRun.batch_key`` (loop structure **and** RK4 substep count), and
 integrates each group in one compiled call, so batching never changes a point's
 integration.  Tasks carry plain data (resolved config dicts), so a batch pickles cheaply
@@ -16,6 +18,7 @@ from __future__ import annotations
 import ctypes
 import json
 import math
+import os
 import signal
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -100,48 +103,122 @@ def blas_threads(n: int):
             getattr(lib, name % "set")(count)
 
 
+_in_batch = False  # a pool worker inside run_batch (see _on_sigterm)
+
+
+def _on_sigterm(signum, frame) -> None:
+    """SIGTERM in a pool worker (the parent stops the pool): unwind a running batch, then exit.
+
+    Raising :class:`SystemExit` lets ``io.write_run`` delete its partial ``.<id>.h5.*.tmp``
+    file; :func:`run_batch_in_worker` then ends the process.  An idle worker exits at once.
+    """
+    if _in_batch:
+        raise SystemExit(128 + signum)
+    os._exit(128 + signum)
+
+
 def init_worker() -> None:
-    """Pool initializer: leave Ctrl-C to the parent, one BLAS thread, then warm up."""
+    """Pool initializer: leave Ctrl-C to the parent, clean exit on SIGTERM, one BLAS thread, then warm up."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and terminates us
+    signal.signal(signal.SIGTERM, _on_sigterm)
     blas_threads(1).__enter__()  # a pool worker keeps it for life
     warm()
 
 
+def run_batch_in_worker(batch: "Batch") -> list[Row]:
+    """:func:`run_batch` in a pool worker: after a SIGTERM has unwound it, the process exits."""
+    global _in_batch
+    try:
+        _in_batch = True
+        return run_batch(batch)
+    except SystemExit:  # raised by _on_sigterm: the executor would otherwise take the next batch
+        os._exit(128 + signal.SIGTERM)
+    finally:
+        _in_batch = False
+
+
+def _error(exc: BaseException, *, plain: tuple[type[BaseException], ...] = ()) -> str:
+    """One line: the message of an expected error (``plain``), else ``TypeName: message``."""
+    text = " ".join(str(exc).split())
+    if isinstance(exc, plain):
+        return text
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
 def run_batch(batch: Batch) -> list[Row]:
-    """Design, simulate (grouped by loop structure and substeps), measure; one Row per task."""
+    """Design, simulate (grouped by loop structure and substeps), measure; one Row per task.
+
+    A failing point becomes a row (``design_failed`` or ``simulation_failed`` with the
+    error); only :class:`BaseException` outside :class:`Exception` (Ctrl-C, SystemExit)
+    leaves the batch.
+    """
     from .design import DesignError, design
-    from .io import write_run
-    from .metrics import compute_metrics
-    from .simulate import SimulationError, prepare, simulate_prepared
+    from .simulate import SimulationError, prepare
 
     rows: dict[str, Row] = {}
     groups: dict[tuple, list] = {}
     for task in batch.tasks:
-        config = validate(task.config, source=f"sweep point {task.id}")
         try:
+            config = validate(task.config, source=f"sweep point {task.id}")
             d = design(config)
-        except DesignError as exc:
-            rows[task.id] = Row(id=task.id, values=task.values, status=DESIGN_FAILED, error=" ".join(str(exc).split()))
+        except Exception as exc:  # DesignError: the Riccati equation refused; anything else: still this point only
+            rows[task.id] = Row(id=task.id, values=task.values, status=DESIGN_FAILED,
+                                error=_error(exc, plain=(DesignError,)))
             continue
-        run = prepare(config, d)
+        try:
+            run = prepare(config, d)
+        except Exception as exc:
+            rows[task.id] = Row(id=task.id, values=task.values, status=SIMULATION_FAILED,
+                                error=_error(exc, plain=(SimulationError,)))
+            continue
         groups.setdefault(run.batch_key, []).append((task, run))
     for members in groups.values():
-        try:
-            results = simulate_prepared([run for _, run in members])
-        except SimulationError as exc:  # a loop too stiff to integrate; same substeps: the whole group
-            for task, _ in members:
-                rows[task.id] = Row(id=task.id, values=task.values, status=SIMULATION_FAILED,
-                                    error=" ".join(str(exc).split()))
-            continue
-        for (task, run), result in zip(members, results):
-            config, d = run.config, run.design
-            metrics = compute_metrics(result, config=config)
-            if batch.save_traces == "all" or (batch.save_traces == "failed" and result.status != "completed"):
-                write_run(Path(batch.traces_dir) / f"{task.id}.h5", config=config, design=d, result=result,
-                          metrics=metrics)
-            rows[task.id] = Row(id=task.id, values=task.values, status=result.status,
-                                metrics=tuple(metrics.flat().items()))
+        _simulate_group(members, batch, rows)
     return [rows[t.id] for t in batch.tasks]
+
+
+def _simulate_group(members: list, batch: Batch, rows: dict[str, Row]) -> None:
+    """Integrate one group in one call and measure each member; failures become rows."""
+    from .simulate import SimulationError, simulate_prepared
+
+    try:
+        results = simulate_prepared([run for _, run in members])
+    except SimulationError as exc:  # a loop too stiff to integrate; same substeps: the whole group
+        for task, _ in members:
+            rows[task.id] = Row(id=task.id, values=task.values, status=SIMULATION_FAILED,
+                                error=_error(exc, plain=(SimulationError,)))
+        return
+    except Exception as exc:
+        if len(members) > 1:  # find the member that fails: each alone integrates exactly as in the group
+            for member in members:
+                _simulate_group([member], batch, rows)
+            return
+        task, _ = members[0]
+        rows[task.id] = Row(id=task.id, values=task.values, status=SIMULATION_FAILED, error=_error(exc))
+        return
+    for (task, run), result in zip(members, results):
+        rows[task.id] = _measure(task, run, result, batch)
+
+
+def _measure(task: Task, run, result, batch: Batch) -> Row:
+    """The point's row: its metrics, and its trace file when ``save_traces`` asks for it."""
+    from .io import write_run
+    from .metrics import compute_metrics
+
+    try:
+        metrics = compute_metrics(result, config=run.config)
+    except Exception as exc:
+        return Row(id=task.id, values=task.values, status=SIMULATION_FAILED,
+                   error=f"computing the metrics: {_error(exc)}")
+    error = None
+    if batch.save_traces == "all" or (batch.save_traces == "failed" and result.status != "completed"):
+        try:
+            write_run(Path(batch.traces_dir) / f"{task.id}.h5", config=run.config, design=run.design,
+                      result=result, metrics=metrics)
+        except Exception as exc:  # the metrics stand; say why the file is missing
+            error = f"trace file not written: {_error(exc)}"
+    return Row(id=task.id, values=task.values, status=result.status, metrics=tuple(metrics.flat().items()),
+               error=error)
 
 
 def _shape(value: Any) -> Any:

@@ -4,8 +4,11 @@ A grid maps config key paths (``controller.state_weights.x.resonator.gain``) to 
 Values are a list (YAML) or a string: a comma list parsed as YAML
 (``0.5,0.6`` or ``[-1,-2,-5,-12],[-10,-20,-50,-120]``), ``linspace(a, b, n)``,
 ``logspace(a, b, n)`` (``10**a`` to ``10**b``, as numpy) or ``range(start, stop, step)``
-(stop excluded, floats allowed).  Several paths make the Cartesian product (first path
-slowest); ``zip`` pairs them instead.
+(stop excluded, floats allowed).  ``linspace`` and ``range`` give ints when all their
+arguments are integers and so is every value (``noise.seed=linspace(1, 3, 3)``).  Several
+paths make the Cartesian product (first path slowest); ``zip`` pairs them instead.  At most
+:data:`MAX_VALUES` values per path and :data:`MAX_POINTS` points per sweep (counted before
+anything is expanded); ``name`` and ``sweep`` cannot be swept (they are not part of an id).
 
 Every point is the base config with its values applied like ``--set`` overrides and is
 validated on its own; all problems are collected and raised together before anything
@@ -31,6 +34,9 @@ from .loader import ConfigError, Override, apply_override, parse_override, resol
 
 ID_LENGTH = 12
 MAX_PROBLEMS = 20
+MAX_VALUES = 100_000  # per swept path
+MAX_POINTS = 100_000  # per sweep (grid combinations, before duplicates are merged)
+NOT_SWEPT = ("name", "sweep")  # left out of a point's id: sweeping them would merge points
 _FORM = re.compile(r"^\s*(linspace|logspace|range)\s*\((.*)\)\s*$", re.IGNORECASE | re.DOTALL)
 
 
@@ -53,20 +59,23 @@ class Point:
 
     Attributes
     ----------
-    index : position in the expanded grid (0-based)
     id : :func:`config_id` of ``config``
     values : ((key, value), ...) in axis order
     config : the point's validated config (no ``sweep`` section)
     """
 
-    index: int
     id: str
     values: tuple[tuple[str, Any], ...]
     config: ExperimentConfig
 
     def label(self) -> str:
         """``key=value, ...`` for messages."""
-        return ", ".join(f"{k}={format_value(v)}" for k, v in self.values)
+        return label(self.values)
+
+
+def label(values: Iterable[tuple[str, Any]]) -> str:
+    """``key=value, ...`` of a point's ((key, value), ...), as in messages and progress lines."""
+    return ", ".join(f"{k}={format_value(v)}" for k, v in values)
 
 
 def _round(value: float) -> float:
@@ -80,9 +89,19 @@ def _numbers(text: str, args: str, count: tuple[int, ...]) -> list[float]:
         want = " or ".join(str(c) for c in count)
         raise ConfigError([f"{text}: expected {want} comma-separated numbers"])
     try:
-        return [float(p) for p in parts]
+        nums = [float(p) for p in parts]
     except ValueError:
         raise ConfigError([f"{text}: arguments must be numbers"]) from None
+    if not all(math.isfinite(v) for v in nums):
+        raise ConfigError([f"{text}: arguments must be finite numbers"])
+    return nums
+
+
+def _too_many(text: str, n: float) -> ConfigError:
+    if not math.isfinite(n):
+        return ConfigError([f"{text}: more values than the {MAX_VALUES} allowed per path"])
+    shown = f"{n:.0f}" if n < 1e15 else f"{n:.3g}"
+    return ConfigError([f"{text}: {shown} values, more than the {MAX_VALUES} allowed per path"])
 
 
 def _range_form(text: str, kind: str, args: str) -> list[Any]:
@@ -91,18 +110,34 @@ def _range_form(text: str, kind: str, args: str) -> list[Any]:
         start, stop, step = (0.0, nums[0], 1.0) if len(nums) == 1 else (nums[0], nums[1], nums[2] if len(nums) == 3 else 1.0)
         if step == 0:
             raise ConfigError([f"{text}: step must be nonzero"])
-        n = max(0, math.ceil((stop - start) / step - 1e-9))
+        count = (stop - start) / step - 1e-9  # counted before anything is built: range(0, 1, 1e-9)
+        if not math.isfinite(count) or count > MAX_VALUES:
+            raise _too_many(text, math.ceil(count) if math.isfinite(count) else math.inf)
+        n = max(0, math.ceil(count))
         if n == 0:
             raise ConfigError([f"{text}: gives no values"])
-        values = [start + i * step for i in range(n)]
         if all(float(v).is_integer() for v in (start, stop, step)):
-            return [int(v) for v in values]
-        return [_round(v) for v in values]
+            first, by = int(start), int(step)  # exact, also beyond 2**53
+            return [first + i * by for i in range(n)]
+        return _finite(text, [_round(start + i * step) for i in range(n)])
     a, b, n = _numbers(text, args, (3,))
     if not n.is_integer() or n < 1:
         raise ConfigError([f"{text}: the number of values must be a positive integer (got {n:g})"])
+    if n > MAX_VALUES:
+        raise _too_many(text, n)
+    n = int(n)
+    if kind == "linspace" and a.is_integer() and b.is_integer() and (n == 1 or (int(b) - int(a)) % (n - 1) == 0):
+        first, by = int(a), (int(b) - int(a)) // max(n - 1, 1)  # every value integral: ints
+        return [first + i * by for i in range(n)]
     fn = np.linspace if kind == "linspace" else np.logspace
-    return [_round(float(v)) for v in fn(a, b, int(n))]
+    with np.errstate(over="ignore"):
+        return _finite(text, [_round(float(v)) for v in fn(a, b, n)])
+
+
+def _finite(text: str, values: list[float]) -> list[float]:
+    if not all(math.isfinite(v) for v in values):
+        raise ConfigError([f"{text}: gives values that are not finite numbers"])
+    return values
 
 
 def parse_values(text: str, *, where: str = "") -> list[Any]:
@@ -121,17 +156,19 @@ def parse_values(text: str, *, where: str = "") -> list[Any]:
     ------
     ConfigError : a malformed form or an empty list
     """
-    label = where or text
+    where = where or text
     match = _FORM.match(text)
     if match:
-        return _range_form(label, match.group(1).lower(), match.group(2))
+        return _range_form(where, match.group(1).lower(), match.group(2))
     if not text.strip():
-        raise ConfigError([f"{label}: no values"])
+        raise ConfigError([f"{where}: no values"])
     try:  # the YAML rules of --set (1e-3 is a number)
         values = parse_override(f"values=[{text}]").value
     except ConfigError as exc:
         detail = exc.problems[0].split(": ", 1)[-1].removeprefix("value is not valid YAML (").removesuffix(")")
-        raise ConfigError([f"{label}: values are not a valid YAML list ({detail})"]) from None
+        raise ConfigError([f"{where}: values are not a valid YAML list ({detail})"]) from None
+    if len(values) > MAX_VALUES:
+        raise _too_many(where, len(values))
     return values
 
 
@@ -147,6 +184,10 @@ def parse_grid_option(text: str) -> tuple[str, list[Any]]:
 def _check_key(key: str, where: str) -> str:
     if not key or any(not part for part in key.split(".")):
         raise ConfigError([f"{where}: empty key in path"])
+    top = key.split(".")[0]
+    if top in NOT_SWEPT:
+        raise ConfigError([f"{where}: '{top}' cannot be swept (it is not part of a point's id, so the points "
+                           f"would merge)"])
     return key
 
 
@@ -159,6 +200,8 @@ def make_axes(grid: Mapping[str, Any], *, extra: Iterable[str] = ()) -> tuple[Ax
         values = parse_values(spec, where=where) if isinstance(spec, str) else list(spec)
         if not values:
             raise ConfigError([f"{where}: no values"])
+        if len(values) > MAX_VALUES:
+            raise _too_many(where, len(values))
         entries[key] = values
     for text in extra:
         key, values = parse_grid_option(text)
@@ -171,7 +214,8 @@ def expand(axes: tuple[Axis, ...], *, zip_: bool = False) -> list[tuple[tuple[st
 
     Raises
     ------
-    ConfigError : no axes, or ``zip_`` with axes of different lengths
+    ConfigError : no axes, ``zip_`` with axes of different lengths, or more than
+        :data:`MAX_POINTS` combinations (counted before expanding)
     """
     if not axes:
         raise ConfigError(["sweep: the grid is empty (give --grid PATH=VALUES or a sweep.grid section)"])
@@ -181,9 +225,14 @@ def expand(axes: tuple[Axis, ...], *, zip_: bool = False) -> list[tuple[tuple[st
         if len(set(lengths.values())) != 1:
             shown = ", ".join(f"{k}: {n}" for k, n in lengths.items())
             raise ConfigError([f"--zip: every grid path needs the same number of values (got {shown})"])
+        count = len(axes[0].values)
         combos = zip(*(a.values for a in axes))
     else:
+        count = math.prod(len(a.values) for a in axes)
         combos = itertools.product(*(a.values for a in axes))
+    if count > MAX_POINTS:
+        shown = " x ".join(str(len(a.values)) for a in axes)
+        raise ConfigError([f"sweep: the grid has {count} points ({shown}), more than the {MAX_POINTS} allowed"])
     return [tuple(zip(keys, combo)) for combo in combos]
 
 
@@ -232,7 +281,7 @@ def build_points(base: ExperimentConfig, combos: list[tuple[tuple[str, Any], ...
             Override(path=tuple(key.split(".")), value=value, text=f"{key}={format_value(value)}")
             for key, value in combo
         )
-        prefix = f"sweep point {index + 1} of {total} ({', '.join(ov.text for ov in overrides)})"
+        prefix = f"sweep point {index + 1} of {total} ({label(combo)})"
         try:
             point_data = copy.deepcopy(data)
             for ov in overrides:
@@ -250,7 +299,7 @@ def build_points(base: ExperimentConfig, combos: list[tuple[tuple[str, Any], ...
         if pid in seen:
             continue
         seen.add(pid)
-        points.append(Point(index=index, id=pid, values=tuple(combo), config=config))
+        points.append(Point(id=pid, values=tuple(combo), config=config))
     if problems:
         shown = problems[:MAX_PROBLEMS]
         if len(problems) > MAX_PROBLEMS:

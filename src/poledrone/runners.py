@@ -2,7 +2,9 @@
 
 Each runner is a context manager with ``run(batches, on_rows)``, calling ``on_rows`` in
 the parent as each batch finishes (in completion order).  Leaving the context after
-Ctrl-C stops the work at once: the pool is terminated, queued Dask futures cancelled.
+Ctrl-C (or any error) stops the work at once: the pool's workers are terminated (each
+removes its partial trace file first) and queued Dask futures cancelled.  A local worker
+that dies (``kill -9``, the OOM killer) raises :class:`WorkerDied` instead of hanging.
 """
 
 from __future__ import annotations
@@ -10,10 +12,15 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
 from typing import Callable
 
-from .batch import Batch, init_worker, run_batch, warm
+from .batch import Batch, init_worker, run_batch, run_batch_in_worker, warm
 from .loader import ConfigError
+from .simulate import SimulationError
 from .table import Row
 
 
@@ -21,8 +28,18 @@ class SweepError(ConfigError):
     """A sweep that cannot start (bad output folder, unreachable scheduler): exit 2."""
 
 
+class WorkerDied(SimulationError):
+    """A local worker process died mid-sweep (killed, out of memory): the sweep stops, its table stays.
+
+    A :class:`~poledrone.simulate.SimulationError`, so ``poledrone sweep`` prints one line
+    (``error: cannot simulate: a sweep worker process died ...``) and exits 1.
+    """
+
+
 OnRows = Callable[[list[Row]], None]
 CONNECT_TIMEOUT_S = 10.0  # how long to try reaching a Dask scheduler
+TERMINATE_GRACE_S = 3.0  # how long a terminated worker may take to unwind (compiled code sees no signal)
+PARTIAL_TRACES = ".*.h5.*.tmp"  # io.write_run's temporary files
 
 
 class InProcess:
@@ -40,25 +57,55 @@ class InProcess:
 
 
 class LocalPool:
-    """A process pool; forked after warming up where fork exists, so workers start compiled."""
+    """A process pool; forked after warming up where fork exists, so workers start compiled.
+
+    A ``concurrent.futures`` pool: a worker that dies breaks it (:class:`WorkerDied`)
+    where ``multiprocessing.Pool`` would wait forever for the lost batch.
+    """
 
     def __init__(self, workers: int):
         self.workers = workers
-        self.pool = None
+        self.executor: ProcessPoolExecutor | None = None
+        self.traces_dirs: set[str] = set()
 
     def __enter__(self) -> "LocalPool":
         warm()  # compiled kernels are inherited by forked workers (spawned ones load numba's disk cache)
         method = "fork" if sys.platform == "linux" else "spawn"
-        self.pool = multiprocessing.get_context(method).Pool(self.workers, initializer=init_worker)
+        self.executor = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context(method),
+                                            initializer=init_worker)
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.pool.terminate()  # stops running batches at once (Ctrl-C); a no-op cost after success
-        self.pool.join()
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is None:
+            self.executor.shutdown(wait=True)  # every batch is done: the workers exit on their own
+            return
+        self.terminate()
+
+    def terminate(self) -> None:
+        """Stop the workers now (Ctrl-C, a dead worker, an error), then remove partial trace files."""
+        processes = list((self.executor._processes or {}).values())  # no public handle before Python 3.14
+        for p in processes:
+            if p.is_alive():
+                p.terminate()  # SIGTERM: batch.init_worker's handler unwinds a write_run, then the worker exits
+        deadline = time.monotonic() + TERMINATE_GRACE_S
+        for p in processes:
+            p.join(max(0.0, deadline - time.monotonic()))
+            if p.is_alive():  # still inside a compiled integration, which does not see the signal
+                p.kill()
+                p.join()
+        self.executor.shutdown(wait=True, cancel_futures=True)
+        for folder in self.traces_dirs:  # a killed worker cannot clean up after itself
+            for tmp in Path(folder).glob(PARTIAL_TRACES):
+                tmp.unlink(missing_ok=True)
 
     def run(self, batches: list[Batch], on_rows: OnRows) -> None:
-        for rows in self.pool.imap_unordered(run_batch, batches):
-            on_rows(rows)
+        self.traces_dirs.update(b.traces_dir for b in batches)
+        futures = [self.executor.submit(run_batch_in_worker, batch) for batch in batches]
+        try:
+            for future in as_completed(futures):
+                on_rows(future.result())
+        except BrokenProcessPool:
+            raise WorkerDied("a sweep worker process died (killed by a signal, or out of memory?)") from None
 
 
 class DaskCluster:

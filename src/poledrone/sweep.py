@@ -11,21 +11,29 @@ The worker side is :mod:`poledrone.batch`; batches run in this process (one work
 a local process pool, or on an existing Dask distributed cluster (:mod:`poledrone.runners`).
 Finished rows go to ``metrics.csv`` (:mod:`poledrone.table`) as they arrive, and the base
 config and grid to ``sweep.yaml`` beside it.  Running again into the same folder skips
-the points already there; a folder of another base config is refused.  Ctrl-C stops the
-workers, keeps the table and raises :class:`SweepInterrupted`.
+the points already there and may add values of the same paths (``sweep.yaml`` then holds
+the union of the grids); a folder of another base config, other swept paths or metrics the
+table has no column for is refused.  Ctrl-C stops the workers, keeps the table and raises
+:class:`SweepInterrupted` (further Ctrl-C during the shutdown are ignored).  A local worker
+that dies raises :class:`~poledrone.runners.WorkerDied` (a ``SimulationError``: exit 1),
+the table kept.
 """
 
 from __future__ import annotations
 
+import itertools
+import json
 import math
 import os
+import signal
 import sys
 import tempfile
+import threading
 import time
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import yaml
 
@@ -34,8 +42,8 @@ from .config import ExperimentConfig, SweepConfig
 from .grid import Axis, Point, build_points, config_id, expand, make_axes
 from .loader import ConfigError, resolved_dict, validate
 from .progress import reporter_for
-from .runners import DaskCluster, InProcess, LocalPool, SweepError, default_workers
-from .table import Row, Table, columns, read_rows
+from .runners import DaskCluster, InProcess, LocalPool, SweepError, WorkerDied, default_workers
+from .table import Row, Table, all_metrics, columns, read_rows
 
 SWEEPS_DIR = Path("results/sweeps")
 TABLE_NAME = "metrics.csv"
@@ -43,7 +51,8 @@ SPEC_NAME = "sweep.yaml"
 TRACE_MODES = ("none", "failed", "all")
 DEFAULT_RANK = "rms_position_error_m"
 NOT_METRICS = ("id", "status", "error")
-__all__ = ["SweepError", "SweepInterrupted", "SweepOutcome", "SweepPlan", "plan_sweep", "prepare_folder", "run_sweep"]
+__all__ = ["SweepError", "SweepInterrupted", "SweepOutcome", "SweepPlan", "WorkerDied", "plan_sweep",
+           "prepare_folder", "run_sweep"]
 
 
 class SweepInterrupted(KeyboardInterrupt):
@@ -97,9 +106,66 @@ def plan_sweep(config: ExperimentConfig, *, grid: Sequence[str] = (), zip_: bool
 
 
 # --------------------------------------------------------------------------- folder
+def _value_key(value: Any) -> Any:
+    """Equality of grid values as points see it (1 == 1.0, but True is not 1)."""
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return (type(value).__name__, value)
+    if isinstance(value, float) or (isinstance(value, int) and abs(value) <= 2 ** 53):
+        return ("number", float(value))
+    if isinstance(value, int):  # too large to be a float exactly
+        return ("number", value)
+    if isinstance(value, (list, tuple)):
+        return ("list", tuple(_value_key(v) for v in value))
+    return ("other", json.dumps(value, sort_keys=True, default=str))
+
+
+def _union(first: list, second: list) -> list:
+    """``first`` then the items of ``second`` it does not hold (by :func:`_value_key`)."""
+    seen = {_value_key(v) for v in first}
+    out = list(first)
+    for v in second:
+        if _value_key(v) not in seen:
+            seen.add(_value_key(v))
+            out.append(v)
+    return out
+
+
+def _combos(grid: dict[str, list], zip_: bool) -> list[tuple]:
+    return list(zip(*grid.values()) if zip_ else itertools.product(*grid.values()))
+
+
+def _stored_grid(spec: Path) -> tuple[dict[str, list], bool] | None:
+    """The grid and zip flag of a ``sweep.yaml`` (values expanded), or None if unreadable."""
+    try:
+        section = yaml.safe_load(spec.read_text(encoding="utf-8"))["sweep"]
+        axes = make_axes(section["grid"])
+        return {a.key: list(a.values) for a in axes}, bool(section.get("zip", False))
+    except (OSError, yaml.YAMLError, TypeError, KeyError, AttributeError, ConfigError):
+        return None
+
+
+def merged_grid(plan: SweepPlan, stored: tuple[dict[str, list], bool] | None) -> tuple[dict[str, list], bool]:
+    """The grid ``sweep.yaml`` records: the union of the stored grid and this plan's, per path.
+
+    Two products: per path, the stored values then the new ones (the product holds every
+    point run).  Two zips: the stored tuples then the new ones.  A product and a zip: every
+    point of both as zipped tuples.  Without a stored grid of the same paths: this plan's.
+    """
+    new = {a.key: list(a.values) for a in plan.axes}
+    if stored is None or set(stored[0]) != set(new):
+        return new, plan.zip
+    old, old_zip = stored
+    new = {key: new[key] for key in old}  # the stored path order (the table's)
+    if not old_zip and not plan.zip:
+        return {key: _union(old[key], new[key]) for key in old}, False
+    points = _union(_combos(old, old_zip), _combos(new, plan.zip))
+    return {key: [p[i] for p in points] for i, key in enumerate(old)}, True
+
+
 def _write_spec(path: Path, plan: SweepPlan) -> None:
+    grid, zip_ = merged_grid(plan, _stored_grid(path) if path.exists() else None)
     data = resolved_dict(plan.base)
-    data["sweep"] = {"grid": {a.key: list(a.values) for a in plan.axes}, "zip": plan.zip}
+    data["sweep"] = {"grid": grid, "zip": zip_}
     from . import __version__
 
     text = (f"# poledrone {__version__} sweep: the base config and grid of metrics.csv beside this file.\n"
@@ -120,29 +186,48 @@ def _stored_base_id(spec: Path) -> str | None:
         return None
 
 
-def prepare_folder(plan: SweepPlan, out_dir: Path, *, resume: bool) -> set[str]:
-    """Check that ``out_dir`` holds this sweep (or nothing) and return the ids already done.
+@dataclass(frozen=True)
+class Folder:
+    """What :func:`prepare_folder` found: the table's columns and the ids already in it."""
+
+    header: tuple[str, ...]
+    done: frozenset[str]
+
+
+def prepare_folder(plan: SweepPlan, out_dir: Path, *, resume: bool) -> Folder:
+    """Check that ``out_dir`` holds this sweep (or nothing); return its columns and the ids done.
+
+    A stored table is kept when it has the same swept paths and a column for every metric
+    of this sweep (a point with fewer metrics leaves the others empty).
 
     Raises
     ------
-    SweepError : the folder holds a sweep of another base config or other columns,
-        or ``resume`` with nothing to resume
+    SweepError : the folder holds a sweep of another base config, other swept paths or
+        fewer metric columns, or ``resume`` with nothing to resume
     """
     table, spec = out_dir / TABLE_NAME, out_dir / SPEC_NAME
     if not table.exists():
         if resume:
             raise SweepError([f"--resume: no sweep to resume in {out_dir} (no {TABLE_NAME})"])
-        return set()
+        return Folder(header=plan.header, done=frozenset())
     stored = _stored_base_id(spec) if spec.exists() else None
     if stored != plan.base_id:
         why = "its base config differs" if spec.exists() else f"it has no readable {SPEC_NAME}"
         raise SweepError([f"{out_dir} holds another sweep ({why}): refusing to mix tables; "
                           f"choose another --out or delete the folder"])
     header, rows = read_rows(table)
-    if header and header != plan.header:
-        raise SweepError([f"{table}: columns differ from this sweep's (swept paths or metrics changed): "
+    if not header:
+        return Folder(header=plan.header, done=frozenset())
+    metrics = set(all_metrics())
+    swept = [c for c in header if c not in NOT_METRICS and c not in metrics]
+    if set(swept) != {a.key for a in plan.axes}:
+        raise SweepError([f"{table}: columns differ from this sweep's (it sweeps {', '.join(swept) or 'nothing'}, "
+                          f"this sweep {', '.join(a.key for a in plan.axes)}): choose another --out"])
+    missing = [c for c in plan.header if c not in header]
+    if missing:
+        raise SweepError([f"{table}: columns differ from this sweep's (no column for {', '.join(missing)}): "
                           f"choose another --out"])
-    return {row["id"] for row in rows}
+    return Folder(header=header, done=frozenset(row["id"] for row in rows))
 
 
 # --------------------------------------------------------------------------- outcome
@@ -245,6 +330,7 @@ def run_sweep(
     ------
     ConfigError : a bad grid, point, option or output folder (before anything runs)
     SweepInterrupted : Ctrl-C; the table keeps the finished points
+    WorkerDied : a local worker process died (a ``SimulationError``); the table keeps the finished points
     """
     if save_traces not in TRACE_MODES:
         raise ConfigError([f"--save-traces must be one of {', '.join(TRACE_MODES)} (got {save_traces!r})"])
@@ -256,44 +342,67 @@ def run_sweep(
     if rank_by not in plan.metric_columns:
         raise ConfigError([f"--rank-by {rank_by}: not a metric of this sweep (one of {', '.join(plan.metric_columns)})"])
     out_dir = Path(out) if out is not None else SWEEPS_DIR / plan.name
-    done = prepare_folder(plan, out_dir, resume=resume)
-    todo = [p for p in plan.points if p.id not in done]
+    folder = prepare_folder(plan, out_dir, resume=resume)
+    ids = {p.id for p in plan.points}
+    todo = [p for p in plan.points if p.id not in folder.done]
+    already = len(ids & folder.done)  # the folder may hold other points too
     slots = workers or default_workers()
     reporter = reporter or reporter_for(sys.stdout)
     table_path = out_dir / TABLE_NAME
     finished = 0
     t0 = time.perf_counter()
-    with ExitStack() as stack:
-        stack.enter_context(blas_threads(1))  # tiny matrices: extra BLAS threads only steal cores (restored after)
-        runner = stack.enter_context(DaskCluster(scheduler)) if scheduler else None
-        if runner is not None and workers is None:
-            slots = runner.slots()
-        batches = make_batches(todo, workers=slots, batch_size=batch_size, traces_dir=out_dir.resolve(),
-                               save_traces=save_traces)
-        if runner is None:
-            n_proc = min(slots, len(batches))
-            runner = stack.enter_context(LocalPool(n_proc) if n_proc > 1 else InProcess())
-        out_dir.mkdir(parents=True, exist_ok=True)  # only once the workers are there
-        _write_spec(out_dir / SPEC_NAME, plan)
-        table = stack.enter_context(Table(table_path, plan.header))
 
-        def on_rows(rows: list[Row]) -> None:
-            nonlocal finished
-            table.append(rows)
-            finished += len(rows)
-            reporter.done(rows)
+    def where() -> str:
+        return (f"{already + finished} of {len(plan.points)} points are in {table_path}; "
+                f"run the same command again to resume")
 
-        reporter.start(name=plan.name, total=len(todo), skipped=len(plan.points) - len(todo))
-        try:
-            runner.run(batches, on_rows)
-        except KeyboardInterrupt:
-            raise SweepInterrupted(
-                f"interrupted: {len(done) + finished} of {len(plan.points)} points are in {table_path}; "
-                f"run the same command again to resume") from None
-        finally:
-            reporter.stop()
-    ids = {p.id for p in plan.points}
+    sigint = None  # the Ctrl-C handler while further Ctrl-C are ignored
+    try:
+        with ExitStack() as stack:
+            try:
+                stack.enter_context(blas_threads(1))  # tiny matrices: extra BLAS threads only steal cores
+                runner = stack.enter_context(DaskCluster(scheduler)) if scheduler else None
+                if runner is not None and workers is None:
+                    slots = runner.slots()
+                batches = make_batches(todo, workers=slots, batch_size=batch_size, traces_dir=out_dir.resolve(),
+                                       save_traces=save_traces)
+                if runner is None:
+                    n_proc = min(slots, len(batches))
+                    runner = stack.enter_context(LocalPool(n_proc) if n_proc > 1 else InProcess())
+                out_dir.mkdir(parents=True, exist_ok=True)  # only once the workers are there
+                _write_spec(out_dir / SPEC_NAME, plan)
+                table = stack.enter_context(Table(table_path, folder.header))
+
+                def on_rows(rows: list[Row]) -> None:
+                    nonlocal finished
+                    table.append(rows)
+                    finished += len(rows)
+                    reporter.done(rows)
+
+                reporter.start(name=plan.name, total=len(todo), skipped=already)
+                try:
+                    runner.run(batches, on_rows)
+                finally:
+                    reporter.stop()
+            except KeyboardInterrupt:
+                sigint = _ignore_sigint()  # a second Ctrl-C must not cut the shutdown (the with's exit) short
+                raise
+    except KeyboardInterrupt:
+        raise SweepInterrupted(f"interrupted: {where()}") from None
+    except WorkerDied as exc:
+        raise WorkerDied(f"{exc}: {where()}") from None
+    finally:
+        if sigint is not None:
+            signal.signal(signal.SIGINT, sigint)
     _, rows = read_rows(table_path)
     latest = {r["id"]: r for r in rows if r["id"] in ids}
-    return SweepOutcome(plan=plan, out_dir=out_dir, table=table_path, ran=finished, skipped=len(done),
+    return SweepOutcome(plan=plan, out_dir=out_dir, table=table_path, ran=len(todo), skipped=already,
                         elapsed_s=time.perf_counter() - t0, rows=tuple(latest.values()))
+
+
+def _ignore_sigint():
+    """Ignore SIGINT from now on; returns the handler to restore (None: not the main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return previous if previous is not None else signal.default_int_handler

@@ -5,8 +5,9 @@ Columns: ``id``, the swept paths, every metric that applies to the sweep's point
 floats as ``repr`` (exact round trip, ``nan``), lists as JSON, absent values empty.
 
 Rows are written as they finish; each write is flushed and fsynced, so a killed sweep
-keeps every finished row.  A last line cut off by a kill is dropped when the table is
-reopened (:func:`open_table`), and its point runs again.
+keeps every finished row.  A last line cut off by a kill is ignored by :func:`read_rows`
+and dropped when the table is reopened for appending (:class:`Table`), so its point runs
+again.
 """
 
 from __future__ import annotations
@@ -39,7 +40,8 @@ class Row:
     values : ((swept key, value), ...)
     status : a run status, ``design_failed`` or ``simulation_failed``
     metrics : flattened metrics (empty when the design failed)
-    error : why the design or simulation failed, or None
+    error : why the design or simulation failed (or why the point's trace file could not
+        be written), or None
     """
 
     id: str
@@ -78,12 +80,13 @@ def columns(swept: Iterable[str], configs: Iterable[ExperimentConfig]) -> tuple[
                 needed.add(name)
                 order.append(name)
     # keep Metrics order even when points differ in which metrics apply
-    rank = {name: i for i, name in enumerate(_all_metrics())}
+    rank = {name: i for i, name in enumerate(all_metrics())}
     order.sort(key=lambda name: rank[name])
     return ("id", *swept, *order, "status", "error")
 
 
-def _all_metrics() -> tuple[str, ...]:
+def all_metrics() -> tuple[str, ...]:
+    """Every metric column a table can have, in Metrics order."""
     out: list[str] = []
     for f in fields(Metrics):
         if f.name == "observer_rms_error":
@@ -112,12 +115,21 @@ def format_row(row: Row, header: tuple[str, ...]) -> list[str]:
     return [_cell(data.get(name)) for name in header]
 
 
+def complete_lines(data: bytes) -> bytes:
+    """``data`` up to its last newline: a kill can cut a table's last write (even inside a UTF-8 character)."""
+    return data if not data or data.endswith(b"\n") else data[: data.rfind(b"\n") + 1]
+
+
 def read_rows(path: Path) -> tuple[tuple[str, ...], list[dict[str, str]]]:
-    """Header and rows (cells as strings) of a table; a cut-off last line is ignored."""
-    text = path.read_text(encoding="utf-8")
-    if text and not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]
-    reader = csv.reader(io.StringIO(text))
+    """Header and rows (cells as strings) of a table; a cut-off last line is ignored.
+
+    Returns
+    -------
+    header : the column names, ``()`` for an empty file
+    rows : one dict per complete row (column name -> cell)
+    """
+    text = complete_lines(Path(path).read_bytes()).decode("utf-8")
+    reader = csv.reader(io.StringIO(text, newline=""))
     rows = list(reader)
     if not rows:
         return (), []
@@ -131,7 +143,7 @@ class Table:
     Parameters
     ----------
     path : the table
-    header : the columns; an existing table must have exactly these
+    header : the columns (for an existing table: its own header, which the caller checks)
     """
 
     def __init__(self, path: Path, header: tuple[str, ...]):
@@ -167,8 +179,7 @@ class Table:
 
 
 def _drop_partial_line(path: Path) -> None:
-    """Truncate a table to its last complete line (a kill can cut the last write)."""
+    """Truncate a table to its last complete line (see :func:`complete_lines`)."""
     with open(path, "rb+") as f:
         data = f.read()
-        if data and not data.endswith(b"\n"):
-            f.truncate(data.rfind(b"\n") + 1)
+        f.truncate(len(complete_lines(data)))
