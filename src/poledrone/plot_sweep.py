@@ -18,8 +18,6 @@ their value, or at the bottom of the axes (gid ``"failed_nometric"``) when they 
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -31,6 +29,7 @@ from .metrics import Metrics
 from .plant import STATE_NAMES, STATE_UNITS
 from .figures import PlotError, check_format, new_figure, save_figures, style
 from .plot import OBS_UNITS
+from .table import read_rows
 
 META = ("id", "status", "error")
 METRIC_NAMES = frozenset(f.name for f in fields(Metrics)) - {"status", "observer_rms_error"}
@@ -118,12 +117,7 @@ def read_sweep(sweep_dir: str | Path) -> Sweep:
     csv_path = sweep_dir / "metrics.csv"
     if not csv_path.is_file():
         raise PlotError(f"{sweep_dir}: no metrics.csv (not a sweep folder)")
-    text = csv_path.read_text(encoding="utf-8")
-    if text and not text.endswith("\n"):  # a sweep killed mid-write: drop the cut-off last line
-        text = text[: text.rfind("\n") + 1]
-    table = list(csv.reader(io.StringIO(text)))
-    columns = table[0] if table else []
-    raw = [dict(zip(columns, cells)) for cells in table[1:] if len(cells) == len(columns)]
+    columns, raw = read_rows(csv_path)  # a sweep killed mid-write: its cut-off last line is ignored
     if "status" not in columns:
         raise PlotError(f"{csv_path}: no 'status' column")
     # a swept column is a config key path (a whole section such as `reference` counts too)
