@@ -9,8 +9,8 @@ reference (scipy ``solve_ivp`` DOP853, rtol 1e-10, atol 1e-12) of
 
 Run from the repository root:
 
-    /work/venv/bin/python benchmarks/bench_simulate.py            # numba's on-disk cache as usual
-    /work/venv/bin/python benchmarks/bench_simulate.py --cold     # empty numba cache: real compile time
+    python benchmarks/bench_simulate.py            # numba's on-disk cache as usual
+    python benchmarks/bench_simulate.py --cold     # empty numba cache: real compile time
 
 See benchmarks/README.md for what it prints.
 """

@@ -20,8 +20,8 @@ reference runs (only the integrations), so the ratio is conservative.
 
 Run from the repository root:
 
-    /work/venv/bin/python benchmarks/bench_sweep.py                  # 256 points, 4 reference runs
-    /work/venv/bin/python benchmarks/bench_sweep.py --reference-runs 8 --workers 2
+    python benchmarks/bench_sweep.py                  # 256 points, 4 reference runs
+    python benchmarks/bench_sweep.py --reference-runs 8 --workers 2
 """
 
 from __future__ import annotations
