@@ -380,12 +380,17 @@ def test_cut_off_last_line_is_dropped_and_rerun(tmp_path):
     assert path.read_text().count("\n") == 4 and path.read_text().endswith("\n")
 
 
+def _sweep_process(out: Path, *, duration: float, workers: int) -> subprocess.Popen:
+    """A 40-point circle sweep in a subprocess, one point per batch, into ``out``."""
+    args = [sys.executable, "-m", "poledrone", "sweep", str(CONFIGS / "circle.yaml"),
+            "--grid", f"{GAIN_X}=linspace(200, 800, 40)", "--set", f"simulation.duration={duration}",
+            "--workers", str(workers), "--batch-size", "1", "--out", str(out)]
+    return subprocess.Popen(args, cwd=out.parent, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
 def test_ctrl_c_exits_130_and_keeps_the_table(tmp_path):
     out = tmp_path / "s"
-    args = [sys.executable, "-m", "poledrone", "sweep", str(CONFIGS / "circle.yaml"),
-            "--grid", f"{GAIN_X}=linspace(200, 800, 40)", "--set", "simulation.duration=3.0",
-            "--workers", "1", "--batch-size", "1", "--out", str(out)]
-    proc = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _sweep_process(out, duration=3.0, workers=1)
     path = out / "metrics.csv"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
@@ -488,10 +493,7 @@ def _children(pid: int) -> list[int]:
 
 def test_killed_pool_worker_is_a_one_line_error_not_a_hang(tmp_path):
     out = tmp_path / "s"
-    args = [sys.executable, "-m", "poledrone", "sweep", str(CONFIGS / "circle.yaml"),
-            "--grid", f"{GAIN_X}=linspace(200, 800, 40)", "--set", "simulation.duration=1.0",
-            "--workers", "2", "--batch-size", "1", "--out", str(out)]
-    proc = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _sweep_process(out, duration=1.0, workers=2)
     try:
         path = out / "metrics.csv"
         deadline = time.monotonic() + 120
