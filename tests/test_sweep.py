@@ -388,15 +388,20 @@ def _sweep_process(out: Path, *, duration: float, workers: int) -> subprocess.Po
     return subprocess.Popen(args, cwd=out.parent, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def _wait_for_rows(proc: subprocess.Popen, path: Path, *, lines: int = 2, timeout: float = 120.0) -> Path:
+    """Wait until ``path`` holds ``lines`` lines (header + rows) or ``proc`` ends; returns ``path``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        if path.exists() and path.read_text().count("\n") >= lines:
+            break
+        time.sleep(0.02)
+    return path
+
+
 def test_ctrl_c_exits_130_and_keeps_the_table(tmp_path):
     out = tmp_path / "s"
     proc = _sweep_process(out, duration=3.0, workers=1)
-    path = out / "metrics.csv"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
-        if path.exists() and path.read_text().count("\n") >= 2:
-            break
-        time.sleep(0.02)
+    path = _wait_for_rows(proc, out / "metrics.csv")
     proc.send_signal(signal.SIGINT)
     t0 = time.monotonic()
     stdout, stderr = proc.communicate(timeout=60)
@@ -495,12 +500,7 @@ def test_killed_pool_worker_is_a_one_line_error_not_a_hang(tmp_path):
     out = tmp_path / "s"
     proc = _sweep_process(out, duration=1.0, workers=2)
     try:
-        path = out / "metrics.csv"
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and proc.poll() is None:
-            if path.exists() and path.read_text().count("\n") >= 2:
-                break
-            time.sleep(0.02)
+        path = _wait_for_rows(proc, out / "metrics.csv")
         workers = _children(proc.pid)
         assert workers, "no worker process found"
         os.kill(workers[0], signal.SIGKILL)
