@@ -1,11 +1,11 @@
 """Benchmark: poledrone's numba RK4 against python-control's input_output_response.
 
 Both integrate the same closed loop -- the thesis's FS-LQR on the default 15-s circle
-(radius 0.5 m, 3 rad/s, dt = 1 ms): the nonlinear model ``poledrone.plant.dynamics``,
+(radius 0.5 m, 3 rad/s, dt = 1 ms): the nonlinear model ``poledrone.model.plant.dynamics``,
 the controller ``design.controller_ss()`` (same gains), the error system on the position
 reference, the hover feed-forward, the same initial state.  Both are compared with a tight
 reference (scipy ``solve_ivp`` DOP853, rtol 1e-10, atol 1e-12) of
-``poledrone.simulate.closed_loop_derivative`` on the logged time grid.
+``poledrone.sim.simulate.closed_loop_derivative`` on the logged time grid.
 
 Run from the repository root:
 
@@ -61,12 +61,13 @@ def run(args, cache_dir) -> int:
     import scipy
     from scipy.integrate import solve_ivp
 
-    import poledrone.simulate as psim
-    from poledrone.config import INPUT_NAMES, STATE_NAMES
-    from poledrone.design import design
-    from poledrone.loader import config_from_dict
-    from poledrone.plant import IDX, dynamics
-    from poledrone.references import reference_positions
+    import poledrone.sim.simulate as psim
+    from poledrone.model.names import INPUT_NAMES, STATE_NAMES
+    from poledrone.control.design import design
+    from poledrone.config.loader import config_from_dict
+    from poledrone.model.names import IDX
+    from poledrone.model.plant import dynamics
+    from poledrone.sim.references import reference_positions
 
     data = {} if args.duration is None else {"simulation": {"duration": args.duration}}
     config = config_from_dict(data)
@@ -142,7 +143,7 @@ def run(args, cache_dir) -> int:
 
     def plant_upd(t, x, u, params):
         counter[0] += 1
-        return dynamics(x, u, config.plant)
+        return dynamics(x, u, config.plant.params())
 
     plant = control.nlsys(plant_upd, lambda t, x, u, params: x, states=[f"p_{s}" for s in STATE_NAMES],
                           inputs=list(INPUT_NAMES), outputs=list(STATE_NAMES), name="plant")
@@ -182,7 +183,7 @@ def run(args, cache_dir) -> int:
         a = loop._rhs(t, X, np.zeros(0))
         b = psim.closed_loop_derivative(m, X, ref=ref_at(t), noise16=z16)
         worst = max(worst, float(np.max(np.abs(a - b)) / np.max(np.abs(b))))
-    print("python-control closed loop: interconnect(plant nlsys [poledrone.plant.dynamics], reference nlsys,")
+    print("python-control closed loop: interconnect(plant nlsys [poledrone.model.plant.dynamics], reference nlsys,")
     print("  error ss, controller ss [design.controller_ss()], hover feed-forward nlsys)")
     print(f"  its right-hand side vs closed_loop_derivative at 20 random states: max rel. diff {worst:.1e}")
     print()

@@ -77,14 +77,14 @@ def run(args, out: Path) -> int:
     import numpy as np
     import scipy
 
-    from poledrone.batch import warm
-    from poledrone.design import design
-    from poledrone.loader import config_from_dict
-    from poledrone.plant import IDX
-    from poledrone.references import reference_positions
-    from poledrone.runners import default_workers
-    from poledrone.simulate import closed_loop_derivative, loop_matrices
-    from poledrone.sweep import plan_sweep, run_sweep
+    from poledrone.sweep.batch import warm
+    from poledrone.control.design import design
+    from poledrone.config.loader import config_from_dict
+    from poledrone.model.names import IDX
+    from poledrone.sim.references import reference_positions
+    from poledrone.sweep.runners import default_workers
+    from poledrone.sim.simulate import closed_loop_derivative, loop_matrices
+    from poledrone.sweep.engine import plan_sweep, run_sweep
 
     data = {"name": "bench_sweep"}
     if args.duration is not None:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from poledrone.loader import config_from_dict
+from poledrone.config.loader import config_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"

@@ -1,7 +1,7 @@
 """Accuracy of poledrone's fixed-step RK4 (dt = 1 ms) against a tight adaptive solution.
 
-The reference integrates the *same* closed loop -- :func:`poledrone.simulate.closed_loop_derivative`
-with the position reference of :func:`poledrone.references.reference_positions` and zero noise --
+The reference integrates the *same* closed loop -- :func:`poledrone.sim.simulate.closed_loop_derivative`
+with the position reference of :func:`poledrone.sim.references.reference_positions` and zero noise --
 with ``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-10, atol 1e-12), evaluated on the logged
 time grid.  The target is 1e-6 m in the positions x, y, z and the pole offsets a, b
 (max abs difference over the grid).
@@ -40,11 +40,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from poledrone.design import design
-from poledrone.loader import config_from_dict
-from poledrone.plant import IDX
-from poledrone.references import reference_positions
-from poledrone.simulate import STABILITY_LIMIT, closed_loop_derivative, loop_matrices, simulate, simulate_batch
+from poledrone.control.design import design
+from poledrone.config.loader import config_from_dict
+from poledrone.model.names import IDX
+from poledrone.sim.references import reference_positions
+from poledrone.sim.simulate import STABILITY_LIMIT, closed_loop_derivative, loop_matrices, simulate, simulate_batch
 
 TARGET = 1e-6  # m
 POSITIONS = ("x", "y", "z")

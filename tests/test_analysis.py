@@ -1,4 +1,4 @@
-"""Controllability / observability (poledrone.analysis): staircase rank, PBH margin, stabilizability."""
+"""Controllability / observability (poledrone.model.analysis): staircase rank, PBH margin, stabilizability."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.linalg import block_diag
 
-from poledrone.analysis import (
+from poledrone.model.analysis import (
     RankReport,
     controllability,
     observability,
@@ -16,10 +16,10 @@ from poledrone.analysis import (
     staircase_rank,
     unreachable_unstable_modes,
 )
-from poledrone.config import PlantConfig
-from poledrone.design import design
-from poledrone.loader import config_from_dict
-from poledrone.plant import linearize
+from poledrone.config.schema import PlantConfig
+from poledrone.control.design import design
+from poledrone.config.loader import config_from_dict
+from poledrone.model.plant import linearize
 
 
 @pytest.fixture(scope="module")
@@ -132,7 +132,7 @@ def test_unreachable_unstable_complex_pair():
 
 # --------------------------------------------------------------------------- the project's systems
 def test_plant_is_controllable():
-    lin = linearize(PlantConfig())
+    lin = linearize(PlantConfig().params())
     r = controllability(lin.A, lin.B)
     assert (r.rank, r.n, r.full) == (16, 16, True)
     assert r.margin > 1e-8
@@ -185,7 +185,7 @@ def test_extra_state_driven_by_the_plant_is_still_uncontrollable_if_it_duplicate
 
 
 def test_pole_observability():
-    A_p, B_p, C_p = linearize(PlantConfig()).pole_model()
+    A_p, B_p, C_p = linearize(PlantConfig().params()).pole_model()
     o = observability(A_p, C_p)
     assert (o.rank, o.n, o.full) == (4, 4, True)
     assert o.margin > 1e-3

@@ -13,9 +13,9 @@ from typer.testing import CliRunner
 
 from conftest import ROOT, short
 from poledrone.cli import app
-from poledrone.compare import DIRECTIONS, compare_files, load_tolerances
+from poledrone.results.compare import DIRECTIONS, compare_files, load_tolerances
 from poledrone.experiment import run_experiment
-from poledrone.metrics import OBSERVED, Metrics
+from poledrone.results.metrics import OBSERVED, Metrics
 
 runner = CliRunner()
 
@@ -152,7 +152,7 @@ def test_design_failed_status_change_regresses(tmp_path):
 
 
 def test_real_sweep_table_against_itself_and_a_worse_copy(tmp_path):
-    from poledrone.sweep import run_sweep
+    from poledrone.sweep.engine import run_sweep
 
     class Quiet:
         def start(self, **kw): pass

@@ -1,4 +1,4 @@
-"""Config schema (poledrone.config) and YAML loading / ``--set`` overrides (poledrone.loader).
+"""Config schema (poledrone.config.schema) and YAML loading / ``--set`` overrides (poledrone.config.loader).
 
 Every error must come back as a :class:`ConfigError` whose line reads
 ``FILE:LINE: key.path: message``; the tests check the file, the line, the key path and
@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from numpy.testing import assert_allclose
 
-from poledrone.config import (
+from poledrone.config.schema import (
     CircleReference,
     ExperimentConfig,
     FSLQRConfig,
@@ -24,7 +24,7 @@ from poledrone.config import (
     SetpointReference,
     TfWeight,
 )
-from poledrone.loader import ConfigError, config_from_dict, load_config, parse_override
+from poledrone.config.loader import ConfigError, config_from_dict, load_config, parse_override
 
 
 # --------------------------------------------------------------------------- helpers
@@ -439,7 +439,7 @@ def test_config_from_dict_matches_file(tmp_path):
     (["name=../../etc/x"], "name", "letters, digits"),
 ])
 def test_inputs_that_cannot_run_are_config_errors(overrides, key, text):
-    from poledrone.loader import config_from_dict
+    from poledrone.config.loader import config_from_dict
 
     with pytest.raises(ConfigError) as info:
         config_from_dict({"observer": {"poles": [-1.0, -2.0, -5.0, -12.0]}}, overrides=overrides)

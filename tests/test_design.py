@@ -1,4 +1,4 @@
-"""Controller and observer synthesis (poledrone.design) and the FS-LQR filters (poledrone.shaping)."""
+"""Controller and observer synthesis (poledrone.control.design) and the FS-LQR filters (poledrone.control.shaping)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import scipy.linalg as sla
 from numpy.testing import assert_allclose
 from scipy.optimize import linear_sum_assignment
 
-from poledrone.config import (
+from poledrone.config.schema import (
     INPUT_NAMES,
     STATE_NAMES,
     IntegratorWeight,
@@ -19,7 +19,7 @@ from poledrone.config import (
     ResonatorWeight,
     TfWeight,
 )
-from poledrone.design import (
+from poledrone.control.design import (
     DesignError,
     augment,
     check_lqr_assumptions,
@@ -28,9 +28,9 @@ from poledrone.design import (
     solve_lqr,
     sort_slowest_first,
 )
-from poledrone.loader import config_from_dict
-from poledrone.plant import linearize
-from poledrone.shaping import weight_filter
+from poledrone.config.loader import config_from_dict
+from poledrone.model.plant import linearize
+from poledrone.control.shaping import weight_filter
 
 OMEGAS = np.array([0.1, 1.0, 2.5, 7.0, 40.0, 666.0, 5000.0])
 
@@ -273,7 +273,7 @@ def test_undetectable_chain_in_natural_basis_is_rejected():
 @pytest.mark.parametrize("poles", [(-1.0, -2.0, -5.0, -12.0), (-10.0, -20.0, -50.0, -120.0),
                                    (-2 + 1j, -2 - 1j, -3.0, -4.0), (-3 + 2j, -3 - 2j, -6 + 1j, -6 - 1j)])
 def test_observer_places_poles(poles):
-    plant = PlantConfig(pole_length=0.8)
+    plant = PlantConfig(pole_length=0.8).params()
     lin = linearize(plant)
     obs = design_observer(lin, poles)
     assert obs.H.shape == (4, 2)
@@ -410,7 +410,7 @@ def test_resonator_integrator_design_is_stable_and_larger():
 
 def test_small_but_nonzero_weights_are_detectable():
     """A weight of 1e-4 on x and y is a cost, not a zero: the test must not be fooled by ||A_bar|| ~ 2e5."""
-    from poledrone.loader import config_from_dict
+    from poledrone.config.loader import config_from_dict
 
     d = design(config_from_dict({"controller": {"state_weights": {"x": 1e-4, "y": 1e-4}}}))
     assert d.closed_loop_poles.real.max() < 0

@@ -10,10 +10,10 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from conftest import short
-from poledrone import io as pio
-from poledrone.config import INPUT_NAMES, STATE_NAMES
+from poledrone.results import runfile as pio
+from poledrone.model.names import INPUT_NAMES, STATE_NAMES
 from poledrone.experiment import run_experiment
-from poledrone.loader import resolved_dict
+from poledrone.config.loader import resolved_dict
 
 OBS = {"observer": {"poles": [-1.0, -2.0, -5.0, -12.0]},
        "noise": {"seed": 2, "signals": {"a": {"std": 0.001}, "b": {"std": 0.001}}}}

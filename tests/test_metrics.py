@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from poledrone.loader import config_from_dict
-from poledrone.metrics import compute_metrics
-from poledrone.plant import IDX
-from poledrone.simulate import SimResult
+from poledrone.config.loader import config_from_dict
+from poledrone.results.metrics import compute_metrics
+from poledrone.model.names import IDX
+from poledrone.sim.simulate import SimResult
 
 DT = 0.01
 T = np.arange(0, 1001) * DT  # 0 .. 10 s

@@ -1,4 +1,4 @@
-"""The 16-state model (poledrone.plant): equilibrium, linearization, pole rows, Euler's equations."""
+"""The 16-state model (poledrone.model.plant): equilibrium, linearization, pole rows, Euler's equations."""
 
 from __future__ import annotations
 
@@ -6,11 +6,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from poledrone.config import INPUT_NAMES, STATE_NAMES, PlantConfig
-from poledrone.plant import (
-    IDX,
-    N_INPUTS,
-    N_STATES,
+from poledrone.config.schema import PlantConfig
+from poledrone.model.names import IDX, INPUT_NAMES, N_INPUTS, N_STATES, STATE_NAMES
+from poledrone.model.plant import (
+    PlantParams,
     dynamics,
     hover,
     jacobians,
@@ -18,12 +17,12 @@ from poledrone.plant import (
     plant_vector,
 )
 
-DEFAULT = PlantConfig()
-ODD = PlantConfig(mass=0.73, inertia=(2.1e-3, 4.4e-3, 6.7e-3), pole_length=0.63, gravity=9.69)
+DEFAULT = PlantConfig().params()
+ODD = PlantConfig(mass=0.73, inertia=(2.1e-3, 4.4e-3, 6.7e-3), pole_length=0.63, gravity=9.69).params()
 
 
 # --------------------------------------------------------------------------- helpers
-def random_state(rng: np.random.Generator, plant: PlantConfig, *, pole_frac: float = 0.3) -> np.ndarray:
+def random_state(rng: np.random.Generator, plant: PlantParams, *, pole_frac: float = 0.3) -> np.ndarray:
     """A random state with moderate angles and |a|, |b| < pole_frac * L."""
     x = np.zeros(N_STATES)
     x[[0, 2, 4]] = rng.uniform(-2, 2, 3)
@@ -36,7 +35,7 @@ def random_state(rng: np.random.Generator, plant: PlantConfig, *, pole_frac: flo
     return x
 
 
-def random_input(rng: np.random.Generator, plant: PlantConfig) -> np.ndarray:
+def random_input(rng: np.random.Generator, plant: PlantParams) -> np.ndarray:
     return np.array([plant.mass * plant.gravity * rng.uniform(0.5, 1.5), *rng.uniform(-0.01, 0.01, 3)])
 
 

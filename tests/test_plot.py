@@ -12,13 +12,13 @@ from typer.testing import CliRunner
 
 from poledrone.cli import app
 from poledrone.experiment import run_experiment
-from poledrone.io import read_traces
-from poledrone.loader import config_from_dict
-from poledrone.figures import PlotError, save_figure
-from poledrone.plot import plot_run, run_figures
-from poledrone.plot_observer import observer_comparison_figure, plot_observer_comparison
-from poledrone.plot_sweep import sweep_figures
-from poledrone.plot_weights import weight_figures
+from poledrone.results.runfile import read_traces
+from poledrone.config.loader import config_from_dict
+from poledrone.plot.figures import PlotError, save_figure
+from poledrone.plot.run import plot_run, run_figures
+from poledrone.plot.observer import observer_comparison_figure, plot_observer_comparison
+from poledrone.plot.sweep import sweep_figures
+from poledrone.plot.weights import weight_figures
 
 SLOW = [-1.0, -2.0, -5.0, -12.0]
 FAST = [-10.0, -20.0, -50.0, -120.0]

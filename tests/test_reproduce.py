@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from conftest import CONFIGS, ROOT
 from poledrone.cli import app
-from poledrone.reproduce import SCENARIOS
+from poledrone.report.reproduce import SCENARIOS
 
 
 def test_reproduce_writes_report_and_baseline(tmp_path):

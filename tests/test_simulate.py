@@ -9,10 +9,10 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from conftest import short
-from poledrone.design import design
+from poledrone.control.design import design
 from poledrone.experiment import run_experiment
-from poledrone.plant import IDX
-from poledrone.simulate import simulate, simulate_batch, substeps_for
+from poledrone.model.names import IDX
+from poledrone.sim.simulate import simulate, simulate_batch, substeps_for
 
 NOISE = {"seed": 3, "signals": {"a": {"psd": 1e-4, "sample_time": 0.01}, "b": {"std": 0.01}}}
 OBSERVER = {"poles": [-10.0, -20.0, -50.0, -120.0], "initial_estimate": {"a": 0.02}}
@@ -154,8 +154,8 @@ def test_batched_members_keep_their_own_bounds():
 
 def test_noise_is_held_over_each_rk4_step(monkeypatch):
     """The step from t_k to t_k+1 sees only sample k: changing sample j leaves the trace up to t_j unchanged."""
-    import poledrone.simulate as sim
-    from poledrone.noise import NoiseSchedule, noise_schedule
+    import poledrone.sim.simulate as sim
+    from poledrone.sim.noise import NoiseSchedule, noise_schedule
 
     data = {"observer": OBSERVER, "noise": {"seed": 1, "signals": {"a": {"std": 0.01}}}}
     config = short(data, duration=0.1)
@@ -176,7 +176,7 @@ def test_noise_is_held_over_each_rk4_step(monkeypatch):
 
 
 def test_too_stiff_loop_is_refused_with_a_reason():
-    from poledrone.simulate import SimulationError
+    from poledrone.sim.simulate import SimulationError
 
     c = short({"observer": {"poles": [-1e9, -2e9, -5.0, -12.0]}}, duration=0.5)
     with pytest.raises(SimulationError, match="substeps"):

@@ -19,14 +19,14 @@ from typer.testing import CliRunner
 
 from conftest import CONFIGS, short
 from poledrone.cli import app
-from poledrone.design import design
+from poledrone.control.design import design
 from poledrone.experiment import run_experiment
-from poledrone.grid import MAX_POINTS, MAX_VALUES, Axis, config_id, expand, make_axes, parse_grid_option, parse_values
-from poledrone.loader import ConfigError, load_config
-from poledrone.progress import LineReporter
-from poledrone.simulate import fastest_mode, loop_matrices, substeps_for
-from poledrone.sweep import SweepError, SweepInterrupted, merged_grid, plan_sweep, run_sweep
-from poledrone.table import applicable_metrics, read_rows
+from poledrone.sweep.grid import MAX_POINTS, MAX_VALUES, Axis, config_id, expand, make_axes, parse_grid_option, parse_values
+from poledrone.config.loader import ConfigError, load_config
+from poledrone.sweep.progress import LineReporter
+from poledrone.sim.simulate import fastest_mode, loop_matrices, substeps_for
+from poledrone.sweep.engine import SweepError, SweepInterrupted, merged_grid, plan_sweep, run_sweep
+from poledrone.results.table import applicable_metrics, read_rows
 
 runner = CliRunner()
 GAIN_X = "controller.state_weights.x.resonator.gain"
@@ -142,7 +142,7 @@ def test_grid_sizes_are_capped_before_expanding(monkeypatch):
     assert "sweep.grid.plant.mass" in err.value.problems[0] and "more than" in err.value.problems[0]
     r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=linspace(0.1,1,1e6)", "--workers", "1")
     assert r.exit_code == 2 and r.stderr.count("\n") == 1 and "more than the 100000 allowed" in r.stderr
-    monkeypatch.setattr("poledrone.grid.MAX_VALUES", 3)  # a comma list (a long YAML list is slow to parse)
+    monkeypatch.setattr("poledrone.sweep.grid.MAX_VALUES", 3)  # a comma list (a long YAML list is slow to parse)
     with pytest.raises(ConfigError) as err:
         parse_values("1,2,3,4", where="--grid plant.mass=1,2,3,4")
     assert err.value.problems == ["--grid plant.mass=1,2,3,4: 4 values, more than the 3 allowed per path"]
@@ -248,15 +248,15 @@ def test_any_error_of_a_point_is_a_row_and_the_sweep_goes_on(tmp_path):
 
 
 def test_prepare_simulate_metrics_and_trace_errors_are_rows(tmp_path, monkeypatch):
-    import poledrone.io
-    import poledrone.metrics
-    import poledrone.simulate
+    import poledrone.results.runfile
+    import poledrone.results.metrics
+    import poledrone.sim.simulate
 
     def mass(config):
         return round(config.plant.mass, 3)
 
-    prepare, simulate_prepared = poledrone.simulate.prepare, poledrone.simulate.simulate_prepared
-    compute_metrics, write_run = poledrone.metrics.compute_metrics, poledrone.io.write_run
+    prepare, simulate_prepared = poledrone.sim.simulate.prepare, poledrone.sim.simulate.simulate_prepared
+    compute_metrics, write_run = poledrone.results.metrics.compute_metrics, poledrone.results.runfile.write_run
 
     def bad_prepare(config, d):
         if mass(config) == 0.6:
@@ -278,10 +278,10 @@ def test_prepare_simulate_metrics_and_trace_errors_are_rows(tmp_path, monkeypatc
             raise OSError(28, "No space left on device")
         return write_run(path, config=config, **kw)
 
-    monkeypatch.setattr(poledrone.simulate, "prepare", bad_prepare)
-    monkeypatch.setattr(poledrone.simulate, "simulate_prepared", bad_simulate)
-    monkeypatch.setattr(poledrone.metrics, "compute_metrics", bad_metrics)
-    monkeypatch.setattr(poledrone.io, "write_run", bad_write)
+    monkeypatch.setattr(poledrone.sim.simulate, "prepare", bad_prepare)
+    monkeypatch.setattr(poledrone.sim.simulate, "simulate_prepared", bad_simulate)
+    monkeypatch.setattr(poledrone.results.metrics, "compute_metrics", bad_metrics)
+    monkeypatch.setattr(poledrone.results.runfile, "write_run", bad_write)
     out = tmp_path / "s"
     sweep(short(duration=0.2), out, grid=["plant.mass=0.5,0.6,0.7,0.8,0.9"], batch_size=5, save_traces="all")
     rows = {r["plant.mass"]: r for r in table(out).values()}
@@ -418,7 +418,7 @@ def test_ctrl_c_exits_130_and_keeps_the_table(tmp_path):
 
 
 def test_second_ctrl_c_during_the_shutdown_still_gives_the_resume_hint(tmp_path, monkeypatch):
-    from poledrone.runners import InProcess
+    from poledrone.sweep.runners import InProcess
 
     handler = signal.getsignal(signal.SIGINT)
 
@@ -458,8 +458,8 @@ class _InterruptWhenWriting(Quiet):
 
 @pytest.mark.parametrize("stuck", [False, True], ids=["worker-unwinds", "worker-killed"])
 def test_ctrl_c_with_a_pool_leaves_no_partial_trace_files(tmp_path, monkeypatch, stuck):
-    import poledrone.io
-    import poledrone.runners
+    import poledrone.results.runfile
+    import poledrone.sweep.runners
 
     flag = tmp_path / "writing"
 
@@ -469,11 +469,11 @@ def test_ctrl_c_with_a_pool_leaves_no_partial_trace_files(tmp_path, monkeypatch,
         flag.touch()
         time.sleep(60)
 
-    monkeypatch.setattr(poledrone.io, "_write", slow_write)
+    monkeypatch.setattr(poledrone.results.runfile, "_write", slow_write)
     if stuck:
-        monkeypatch.setattr(poledrone.runners, "TERMINATE_GRACE_S", 0.5, raising=False)
+        monkeypatch.setattr(poledrone.sweep.runners, "TERMINATE_GRACE_S", 0.5, raising=False)
     else:  # only the worker's own SIGTERM handler may clean up
-        monkeypatch.setattr(poledrone.runners, "PARTIAL_TRACES", "no-such-file", raising=False)
+        monkeypatch.setattr(poledrone.sweep.runners, "PARTIAL_TRACES", "no-such-file", raising=False)
     out = tmp_path / "s"
     t0 = time.monotonic()
     with pytest.raises(SweepInterrupted):
@@ -659,7 +659,7 @@ def test_local_pool_gives_the_in_process_rows(tmp_path):
 
 def test_dask_cluster_sweep_resume_and_interrupt(tmp_path, monkeypatch):
     distributed = pytest.importorskip("distributed")
-    monkeypatch.setattr("poledrone.runners.CONNECT_TIMEOUT_S", 1.0)
+    monkeypatch.setattr("poledrone.sweep.runners.CONNECT_TIMEOUT_S", 1.0)
     base = short(duration=0.5)
     grid = ["plant.mass=0.5,0.55,0.6,0.65"]
     sweep(base, tmp_path / "here", grid=grid)

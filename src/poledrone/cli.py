@@ -17,7 +17,7 @@ from typing import Annotated, Optional
 import numpy as np
 import typer
 
-from .loader import ConfigError, load_config, resolved_dict
+from .config.loader import ConfigError, load_config, resolved_dict
 
 app = typer.Typer(
     add_completion=False,
@@ -57,8 +57,8 @@ def guarded(fn):
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        from .design import DesignError
-        from .simulate import SimulationError
+        from .control.design import DesignError
+        from .sim.simulate import SimulationError
 
         try:
             return fn(*args, **kwargs)
@@ -167,7 +167,7 @@ def _print_design(d) -> None:
 @guarded
 def design(config: ConfigArg, json_out: JsonOpt = False, set_: SetOpt = None) -> None:
     """Design the controller and observer; print the analysis and the closed-loop poles."""
-    from .design import design as make_design
+    from .control.design import design as make_design
 
     d = make_design(_load(config, set_))
     if json_out:
@@ -222,7 +222,7 @@ def run(
         print(f"wrote {outcome.path}")
         _print_metrics(metrics)
     if plot:
-        from .plot import plot_run
+        from .plot.run import plot_run
 
         for path in plot_run(outcome.path, out_dir=outcome.path.parent):
             _err(f"figure {path}")
@@ -238,7 +238,7 @@ def reproduce(
     baseline: Annotated[Optional[Path], typer.Option("--baseline", help="Also write the scenarios' metrics table (metrics.csv) in this folder.")] = None,
 ) -> None:
     """Run the thesis's scenarios and write the claim-by-claim comparison."""
-    from .reproduce import reproduce as make_report
+    from .report.reproduce import reproduce as make_report
 
     path = make_report(configs_dir=configs, out=out, baseline_dir=baseline)
     print(f"wrote {path}")
@@ -265,7 +265,7 @@ def sweep(
     set_: SetOpt = None,
 ) -> None:
     """Sweep config keys over a grid: batched, parallel, resumable; writes metrics.csv."""
-    from .sweep import SweepInterrupted, run_sweep
+    from .sweep.engine import SweepInterrupted, run_sweep
 
     try:
         outcome = run_sweep(_load(config, set_), grid=tuple(grid or ()), zip_=zip_, out=out, workers=workers,
@@ -289,7 +289,7 @@ def compare(
     all_rows: Annotated[bool, typer.Option("--all", help="List every compared value, not only the changed ones.")] = False,
 ) -> None:
     """Compare two metric tables; exit 1 on a regression, 2 on bad input."""
-    from .compare import compare_files
+    from .results.compare import compare_files
 
     result = compare_files(base, new, tolerances=tolerances)
     text = result.markdown(all_rows=all_rows)
@@ -323,10 +323,10 @@ def plot(
         "--label", help="--compare-observers: legend label of each run, in order (repeat; default: its poles).")] = None,
 ) -> None:
     """Write figures: a run's (one per topic), a sweep chart, or an observer comparison."""
-    from .figures import FORMATS, PlotError
-    from .plot import plot_run
-    from .plot_observer import plot_observer_comparison
-    from .plot_sweep import plot_sweep
+    from .plot.figures import FORMATS, PlotError
+    from .plot.run import plot_run
+    from .plot.observer import plot_observer_comparison
+    from .plot.sweep import plot_sweep
 
     if fmt not in FORMATS:
         fail(2, f"error: --format {fmt}: choose one of {', '.join(FORMATS)}")
@@ -366,8 +366,8 @@ def plot_weights(
     set_: SetOpt = None,
 ) -> None:
     """Bode diagrams of the configured FS-LQR weights (thesis Figs 4.15-4.22), one panel per distinct filter."""
-    from .figures import FORMATS
-    from .plot_weights import plot_weights as make_plot
+    from .plot.figures import FORMATS
+    from .plot.weights import plot_weights as make_plot
 
     if fmt not in FORMATS:
         fail(2, f"error: --format {fmt}: choose one of {', '.join(FORMATS)}")

@@ -5,11 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from .config import ExperimentConfig
-from .design import Design, design
-from .io import write_run
-from .metrics import Metrics, compute_metrics
-from .simulate import SimResult, simulate
+from .config.schema import ExperimentConfig
+from .control.design import Design, design
+from .results.runfile import write_run
+from .results.metrics import Metrics, compute_metrics
+from .sim.simulate import SimResult, simulate
 
 RUNS_DIR = Path("results/runs")
 

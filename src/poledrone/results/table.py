@@ -19,8 +19,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Iterable
 
-from .config import CircleReference, ExperimentConfig, SetpointReference
-from .grid import format_value
+from ..config.schema import CircleReference, ExperimentConfig, SetpointReference
+from ..config.loader import format_value
 from .metrics import OBSERVED, Metrics
 
 CIRCLE_METRICS = ("mean_radius_m", "radius_error_pct", "phase_lag_deg")

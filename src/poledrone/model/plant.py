@@ -1,7 +1,7 @@
 """The 16-state pole-balancing quadcopter (thesis eq. 3.12) and its hover linearization.
 
-Conventions (SPEC §1)
----------------------
+Conventions
+-----------
 State ``x`` (16,): x, vx, y, vy, z, vz (m, m/s, inertial), roll, pitch, yaw (rad, RPY),
 wx, wy, wz (rad/s, body rates), a, va, b, vb (m, m/s: horizontal offset of the pole's
 point mass from the drone's CoM and its rate).
@@ -11,9 +11,9 @@ Thrust sign: **thrust is positive upwards**, ``T = m g`` at hover, so
 ``m dV/dt = -m g e3 + R T e3``.  The thesis writes ``-R T e3`` with ``T* = -m g``;
 the closed loop is the same (an LQR result does not depend on an input's sign).
 
-Rotational dynamics use Euler's equations ``J dw/dt = -w x J w + tau`` (SPEC §3: the
-printed (3.8) has the gyroscopic signs flipped).  The pole rows are solved exactly from
-the rod constraint (SPEC §2): a 2x2 linear system, no algebraic loop.  The pole's reaction
+Rotational dynamics use Euler's equations ``J dw/dt = -w x J w + tau`` (the thesis's
+printed (3.8) has the gyroscopic signs flipped; see docs/model.md).  The pole rows are solved exactly from
+the rod constraint: a 2x2 linear system, no algebraic loop.  The pole's reaction
 on the drone is neglected, as in the thesis's 3D model.
 """
 
@@ -23,28 +23,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import INPUT_NAMES, STATE_NAMES, PlantConfig
-
-N_STATES = 16
-N_INPUTS = 4
-IDX = {name: i for i, name in enumerate(STATE_NAMES)}
-POLE_STATES = ("a", "va", "b", "vb")
-
-STATE_UNITS = ("m", "m/s", "m", "m/s", "m", "m/s", "rad", "rad", "rad",
-               "rad/s", "rad/s", "rad/s", "m", "m/s", "m", "m/s")
-INPUT_UNITS = ("N", "N m", "N m", "N m")
-STATE_LONG_NAMES = (
-    "drone x position", "drone x velocity", "drone y position", "drone y velocity",
-    "drone z position", "drone z velocity", "roll angle", "pitch angle", "yaw angle",
-    "body rate about x", "body rate about y", "body rate about z",
-    "pole mass offset along x", "pole mass offset rate along x",
-    "pole mass offset along y", "pole mass offset rate along y",
-)
-INPUT_LONG_NAMES = ("total thrust (positive up)", "torque about body x",
-                    "torque about body y", "torque about body z")
+from .names import IDX, INPUT_NAMES, N_STATES, POLE_STATES, STATE_NAMES
 
 
-def plant_vector(plant: PlantConfig) -> np.ndarray:
+@dataclass(frozen=True)
+class PlantParams:
+    """Physical parameters of the flown (or design) plant.
+
+    Attributes
+    ----------
+    mass : kg, the drone
+    inertia : (3,) kg m^2, Jx, Jy, Jz
+    pole_length : m, joint to the pole's end
+    gravity : m/s^2
+    """
+
+    mass: float
+    inertia: tuple[float, float, float]
+    pole_length: float
+    gravity: float
+
+
+def plant_vector(plant: PlantParams) -> np.ndarray:
     """Pack parameters for the compiled kernels.
 
     Returns
@@ -91,7 +91,7 @@ def rhs(x, u, p, out):
     out[9] = (u[1] + (jy - jz) * wy * wz) / jx
     out[10] = (u[2] + (jz - jx) * wz * wx) / jy
     out[11] = (u[3] + (jx - jy) * wx * wy) / jz
-    # Pole: point mass on a rod of length L, solved from the constraint (SPEC §2)
+    # Pole: point mass on a rod of length L, solved from the constraint (docs/model.md)
     zeta2 = length * length - a * a - b * b
     zeta = np.sqrt(zeta2)
     dzeta = -(a * va + b * vb) / zeta
@@ -109,7 +109,7 @@ def rhs(x, u, p, out):
     out[15] = (m11 * r2 - m12 * r1) / det
 
 
-def dynamics(x: np.ndarray, u: np.ndarray, plant: PlantConfig) -> np.ndarray:
+def dynamics(x: np.ndarray, u: np.ndarray, plant: PlantParams) -> np.ndarray:
     """Nonlinear model dx/dt = f(x, u).
 
     Parameters
@@ -129,7 +129,7 @@ def dynamics(x: np.ndarray, u: np.ndarray, plant: PlantConfig) -> np.ndarray:
     return out
 
 
-def hover(plant: PlantConfig, *, position: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+def hover(plant: PlantParams, *, position: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
     """Hover equilibrium (thesis 3.4.2): any position, everything else zero, T* = m g.
 
     Returns
@@ -143,7 +143,7 @@ def hover(plant: PlantConfig, *, position: tuple[float, float, float] = (0.0, 0.
     return x_eq, u_eq
 
 
-def jacobians(x: np.ndarray, u: np.ndarray, plant: PlantConfig, *, step: float = 1e-20) -> tuple[np.ndarray, np.ndarray]:
+def jacobians(x: np.ndarray, u: np.ndarray, plant: PlantParams, *, step: float = 1e-20) -> tuple[np.ndarray, np.ndarray]:
     """A = df/dx and B = df/du by the complex step (exact to rounding, no cancellation).
 
     Returns
@@ -196,7 +196,7 @@ class LinearModel:
         return A_p, B_p, C_p
 
 
-def linearize(plant: PlantConfig) -> LinearModel:
+def linearize(plant: PlantParams) -> LinearModel:
     """Linearize the model at hover (complex-step Jacobians; never hand-copied)."""
     x_eq, u_eq = hover(plant)
     A, B = jacobians(x_eq, u_eq, plant)

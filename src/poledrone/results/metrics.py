@@ -13,9 +13,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .config import CircleReference, ExperimentConfig, SetpointReference
-from .plant import IDX
-from .simulate import SimResult
+from ..config.schema import CircleReference, ExperimentConfig, SetpointReference
+from ..model.names import IDX
+from ..sim.simulate import SimResult
 
 SETTLING_FRACTION = 0.05  # settling band: 5 % of the initial distance to the set-point
 OBSERVED = ("a", "va", "b", "vb")

@@ -24,8 +24,8 @@ from typing import Any
 
 import yaml
 
-from .config import ExperimentConfig
-from .loader import ConfigError
+from ..config.schema import ExperimentConfig
+from ..config.loader import ConfigError
 
 DIRECTIONS = ("lower", "higher", "closer_to_zero", "equal", "info")
 TOLERANCE_KEYS = ("atol", "rtol", "direction")

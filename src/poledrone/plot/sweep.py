@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ExperimentConfig
-from .metrics import Metrics
-from .plant import STATE_NAMES, STATE_UNITS
+from ..config.schema import ExperimentConfig
+from ..results.metrics import Metrics
+from ..model.names import STATE_NAMES, STATE_UNITS
 from .figures import PlotError, check_format, new_figure, save_figures, style
-from .plot import OBS_UNITS
-from .table import read_rows
+from .run import OBS_UNITS
+from ..results.table import read_rows
 
 META = ("id", "status", "error")
 METRIC_NAMES = frozenset(f.name for f in fields(Metrics)) - {"status", "observer_rms_error"}

@@ -16,9 +16,10 @@ import control
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .analysis import RankReport, controllability, observability, unreachable_unstable_modes
-from .config import INPUT_NAMES, STATE_NAMES, ExperimentConfig, FSLQRConfig, LQRConfig
-from .plant import LinearModel, linearize
+from ..model.analysis import RankReport, controllability, observability, unreachable_unstable_modes
+from ..model.names import INPUT_NAMES, STATE_NAMES
+from ..config.schema import ExperimentConfig, FSLQRConfig, LQRConfig
+from ..model.plant import LinearModel, linearize
 from .shaping import FilterBank, filter_bank
 
 
@@ -231,7 +232,7 @@ def design_observer(linear: LinearModel, poles: tuple[complex, ...]) -> Observer
 
 def design(config: ExperimentConfig) -> Design:
     """Design the configured controller and observer on ``config.model_plant``."""
-    linear = linearize(config.model_plant)
+    linear = linearize(config.model_plant.params())
     ctrl = config.controller
     plant_report = controllability(linear.A, linear.B)
     if isinstance(ctrl, FSLQRConfig):

@@ -3,7 +3,7 @@
 Each configured weight becomes a SISO realization (A_i, B_i, C_i, D_i).  The bank
 stacks them: ``dz_q/dt = A_q z_q + B_q e``, ``y_p = C_q z_q + D_q e`` over the 16 state
 errors, and ``dz_r/dt = A_r z_r + B_r du``, ``u_p = C_r z_r + D_r du`` over the 4 inputs.
-The realization is free (SPEC §4): closed-loop trajectories from zero filter states and
+The realization is free (docs/model.md): closed-loop trajectories from zero filter states and
 the closed-loop eigenvalues do not depend on it.
 """
 
@@ -15,9 +15,8 @@ import numpy as np
 from scipy.linalg import block_diag
 from scipy.signal import tf2ss
 
-from .config import (
-    INPUT_NAMES,
-    STATE_NAMES,
+from ..model.names import INPUT_NAMES, STATE_NAMES
+from ..config.schema import (
     IntegratorWeight,
     LeadWeight,
     ResonatorIntegratorWeight,

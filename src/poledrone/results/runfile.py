@@ -28,13 +28,13 @@ import numpy as np
 import scipy
 import yaml
 
-from . import __version__
-from .config import INPUT_NAMES, STATE_NAMES, ExperimentConfig
-from .design import Design
-from .loader import resolved_dict
+from .. import __version__
+from ..config.schema import ExperimentConfig
+from ..control.design import Design
+from ..config.loader import resolved_dict
 from .metrics import Metrics
-from .plant import INPUT_LONG_NAMES, INPUT_UNITS, STATE_LONG_NAMES, STATE_UNITS
-from .simulate import ESTIMATE_NAMES, SimResult
+from ..model.names import INPUT_LONG_NAMES, INPUT_NAMES, INPUT_UNITS, STATE_LONG_NAMES, STATE_NAMES, STATE_UNITS
+from ..sim.simulate import ESTIMATE_NAMES, SimResult
 
 CHUNK = 4096
 

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import INPUT_NAMES, STATE_NAMES, ExperimentConfig, FSLQRConfig
-from .plant import INPUT_UNITS, STATE_UNITS
+from ..config.schema import ExperimentConfig, FSLQRConfig
+from ..model.names import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
 from .figures import check_format, new_figure, save_figures, style
-from .shaping import Filter, weight_filter
+from ..control.shaping import Filter, weight_filter
 
 
 def describe(weight) -> str:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .figures import PlotError, check_format, new_figure, save_figure, style
-from .plot import OBS_UNITS, RunData, draw_line, read_run, stop_label
+from .run import OBS_UNITS, RunData, draw_line, read_run, stop_label
 
 
 def observer_comparison_figure(paths, *, labels=None):

@@ -38,12 +38,12 @@ from typing import Any, Sequence
 import yaml
 
 from .batch import blas_threads, make_batches
-from .config import ExperimentConfig, SweepConfig
+from ..config.schema import ExperimentConfig, SweepConfig
 from .grid import Axis, Point, build_points, config_id, expand, make_axes
-from .loader import ConfigError, resolved_dict, validate
+from ..config.loader import ConfigError, resolved_dict, validate
 from .progress import reporter_for
 from .runners import DaskCluster, InProcess, LocalPool, SweepError, WorkerDied, default_workers
-from .table import Row, Table, all_metrics, columns, read_rows
+from ..results.table import Row, Table, all_metrics, columns, read_rows
 
 SWEEPS_DIR = Path("results/sweeps")
 TABLE_NAME = "metrics.csv"
@@ -166,7 +166,7 @@ def _write_spec(path: Path, plan: SweepPlan) -> None:
     grid, zip_ = merged_grid(plan, _stored_grid(path) if path.exists() else None)
     data = resolved_dict(plan.base)
     data["sweep"] = {"grid": grid, "zip": zip_}
-    from . import __version__
+    from .. import __version__
 
     text = (f"# poledrone {__version__} sweep: the base config and grid of metrics.csv beside this file.\n"
             f"# Run it again (poledrone sweep {path} --out {path.parent}) to resume or extend it.\n"
@@ -267,7 +267,7 @@ class SweepOutcome:
 
     def top(self, metric: str, *, n: int = 5) -> list[dict[str, str]]:
         """The best ``n`` rows by ``metric`` (its direction from the tolerances file), NaN last out."""
-        from .compare import load_tolerances
+        from ..results.compare import load_tolerances
 
         direction = load_tolerances().for_metric(metric).direction
         scored = [(_float(r.get(metric, "")), r) for r in self.rows]

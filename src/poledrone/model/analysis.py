@@ -1,4 +1,4 @@
-"""Numerically robust controllability / observability tests (SPEC §5).
+"""Numerically robust controllability / observability tests (docs/model.md, "Numerics").
 
 ``rank(ctrb(A, B))`` fails on the FS-LQR's augmented pair: the input-filter pole at
 667 rad/s raised to the 24th power swamps double precision (numpy says 4 of 25, the

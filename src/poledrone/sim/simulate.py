@@ -1,6 +1,6 @@
 """Nonlinear closed-loop simulation: fixed-step RK4, compiled with numba, batched.
 
-The loop is the thesis's Simulink scheme (SPEC §4): an error system on the positions,
+The loop is the thesis's Simulink scheme (docs/model.md): an error system on the positions,
 ``e = y - x_ref`` (y the measured state, velocity references zero), the controller
 ``dc/dt = Ac c + Bc e``, ``du = Cc c + Dc e`` (state filters driven by e, input filters by
 du), ``u = u* + du`` with the design plant's hover thrust, and the nonlinear model of the
@@ -27,10 +27,11 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from .config import STATE_NAMES, ExperimentConfig
-from .design import Design
+from ..config.schema import ExperimentConfig
+from ..control.design import Design
 from .noise import NoiseSchedule, noise_schedule
-from .plant import IDX, N_STATES, hover, plant_vector, rhs
+from ..model.names import IDX, N_STATES, STATE_NAMES
+from ..model.plant import hover, plant_vector, rhs
 from .references import reference_positions
 
 STABILITY_LIMIT = 2.5  # |lambda| h kept below this (RK4's region reaches 2.6 in every left-half direction)
@@ -189,21 +190,21 @@ def loop_matrices(config: ExperimentConfig, design: Design) -> LoopMatrices:
     if obs is not None:
         Ao = obs.A_p + obs.H @ obs.C_p
         Bo = np.hstack([obs.B_p, -obs.H])
-    x_plant, _ = hover(config.plant)
+    x_plant, _ = hover(config.plant.params())
     for name, value in sim.initial_state.items():
         x_plant[IDX[name]] = value
     xh0 = np.zeros(n_obs)
     if obs is not None:
         for k, name in enumerate(("a", "va", "b", "vb")):
             xh0[k] = config.observer.initial_estimate.get(name, 0.0)
-    _, ustar = hover(config.model_plant)
+    _, ustar = hover(config.model_plant.params())
     lo = np.full(N_STATES, -np.inf)
     hi = np.full(N_STATES, np.inf)
     for name, (a, b) in sim.bounds.items():
         lo[IDX[name]], hi[IDX[name]] = a, b
     L = config.plant.pole_length
     return LoopMatrices(
-        x0=np.concatenate([x_plant, np.zeros(nc), xh0]), p=plant_vector(config.plant), ustar=ustar,
+        x0=np.concatenate([x_plant, np.zeros(nc), xh0]), p=plant_vector(config.plant.params()), ustar=ustar,
         Ac=Ac, Bc=Bc, Cc=Cc, Dc=Dc, Ao=Ao, Bo=Bo,
         use_obs=config.controller.feedback == "observer", n_obs=n_obs,
         pole_lim2=(L * math.sin(math.radians(sim.pole_limit_deg))) ** 2,

@@ -13,7 +13,7 @@ import sys
 import time
 
 from .grid import label
-from .table import Row
+from ..results.table import Row
 
 SHOWN_METRIC = "rms_position_error_m"
 

@@ -10,6 +10,7 @@ config, so a path may address a field the file leaves at its default; setting a
 from __future__ import annotations
 
 import copy
+import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +19,7 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
-from .config import ExperimentConfig
+from .schema import ExperimentConfig
 
 
 class _Loader(yaml.SafeLoader):
@@ -305,3 +306,12 @@ def config_from_dict(
     """Validate an in-memory mapping (tests, sweeps), then apply overrides."""
     config = validate(copy.deepcopy(data), source=source)
     return with_overrides(config, overrides, source=source)
+
+
+def format_value(value: Any) -> str:
+    """A swept value as it appears in the table and in messages (lists as JSON)."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, float):
+        return repr(value)
+    return json.dumps(value)

@@ -1,10 +1,10 @@
 """Experiment configuration: the strict pydantic schema every command validates.
 
 A YAML file declares one experiment; every field defaults to the thesis's value
-(SPEC §3, §4), so ``reference: {kind: circle}`` alone is a complete experiment.
+(docs/model.md), so ``reference: {kind: circle}`` alone is a complete experiment.
 Validation happens once, here; the rest of the library receives the frozen
 :class:`ExperimentConfig` and never a raw mapping.  Loading, line numbers and
-``--set`` overrides live in :mod:`poledrone.loader`.
+``--set`` overrides live in :mod:`poledrone.config.loader`.
 """
 
 from __future__ import annotations
@@ -22,19 +22,11 @@ from pydantic import (
     model_validator,
 )
 
-STATE_NAMES: tuple[str, ...] = (
-    "x", "vx", "y", "vy", "z", "vz",
-    "roll", "pitch", "yaw", "wx", "wy", "wz",
-    "a", "va", "b", "vb",
-)
-INPUT_NAMES: tuple[str, ...] = ("thrust", "tau_x", "tau_y", "tau_z")
+from ..model.names import INPUT_NAMES, STATE_NAMES
+from ..model.plant import PlantParams
 
-StateName = Literal[
-    "x", "vx", "y", "vy", "z", "vz",
-    "roll", "pitch", "yaw", "wx", "wy", "wz",
-    "a", "va", "b", "vb",
-]
-InputName = Literal["thrust", "tau_x", "tau_y", "tau_z"]
+StateName = Literal[STATE_NAMES]  # type: ignore[valid-type]  # the model's names, one place
+InputName = Literal[INPUT_NAMES]  # type: ignore[valid-type]
 MAX_STEPS = 2_000_000  # logged steps per run: 2000 s at 1 ms, ~0.7 GB of traces
 
 Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
@@ -50,12 +42,17 @@ class Strict(BaseModel):
 
 # --------------------------------------------------------------------------- plant
 class PlantConfig(Strict):
-    """Physical parameters (SPEC §3: AscTec Hummingbird, Mueller & D'Andrea 2014)."""
+    """Physical parameters (defaults: AscTec Hummingbird, Mueller & D'Andrea 2014; docs/model.md)."""
 
     mass: Positive = 0.5
     inertia: tuple[Positive, Positive, Positive] = Field((3.2e-3, 3.2e-3, 5.5e-3), strict=False)
     pole_length: Positive = 1.0
     gravity: Positive = 9.81
+
+    def params(self) -> PlantParams:
+        """The plain parameters the model takes."""
+        return PlantParams(mass=self.mass, inertia=tuple(self.inertia), pole_length=self.pole_length,
+                           gravity=self.gravity)
 
 
 # --------------------------------------------------------------------------- weights

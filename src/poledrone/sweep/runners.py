@@ -19,9 +19,9 @@ from pathlib import Path
 from typing import Callable
 
 from .batch import Batch, init_worker, run_batch, run_batch_in_worker, warm
-from .loader import ConfigError
-from .simulate import SimulationError
-from .table import Row
+from ..config.loader import ConfigError
+from ..sim.simulate import SimulationError
+from ..results.table import Row
 
 
 class SweepError(ConfigError):

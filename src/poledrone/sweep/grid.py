@@ -29,8 +29,8 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from .config import ExperimentConfig
-from .loader import ConfigError, Override, apply_override, parse_override, resolved_dict, validate
+from ..config.schema import ExperimentConfig
+from ..config.loader import ConfigError, Override, format_value, apply_override, parse_override, resolved_dict, validate
 
 ID_LENGTH = 12
 MAX_PROBLEMS = 20
@@ -248,15 +248,6 @@ def config_id(config: ExperimentConfig) -> str:
     """Stable short hash of :func:`canonical` (sha256 of its sorted JSON)."""
     text = json.dumps(canonical(config), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:ID_LENGTH]
-
-
-def format_value(value: Any) -> str:
-    """A swept value as it appears in the table and in messages (lists as JSON)."""
-    if isinstance(value, str):
-        return value
-    if isinstance(value, float):
-        return repr(value)
-    return json.dumps(value)
 
 
 def build_points(base: ExperimentConfig, combos: list[tuple[tuple[str, Any], ...]]) -> list[Point]:

@@ -25,10 +25,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
-from .config import ExperimentConfig, SimulationConfig
+from ..config.schema import ExperimentConfig, SimulationConfig
 from .grid import Point
-from .loader import resolved_dict, validate
-from .table import DESIGN_FAILED, SIMULATION_FAILED, Row
+from ..config.loader import resolved_dict, validate
+from ..results.table import DESIGN_FAILED, SIMULATION_FAILED, Row
 
 MAX_BATCH = 16
 
@@ -53,8 +53,8 @@ class Batch:
 
 def warm() -> None:
     """Compile (or load from numba's disk cache) the simulation kernels in this process."""
-    from .design import design
-    from .simulate import simulate
+    from ..control.design import design
+    from ..sim.simulate import simulate
 
     config = ExperimentConfig(simulation=SimulationConfig(duration=0.002, dt=0.001))
     simulate(config, design(config))
@@ -152,8 +152,8 @@ def run_batch(batch: Batch) -> list[Row]:
     error); only :class:`BaseException` outside :class:`Exception` (Ctrl-C, SystemExit)
     leaves the batch.
     """
-    from .design import DesignError, design
-    from .simulate import SimulationError, prepare
+    from ..control.design import DesignError, design
+    from ..sim.simulate import SimulationError, prepare
 
     rows: dict[str, Row] = {}
     groups: dict[tuple, list] = {}
@@ -179,7 +179,7 @@ def run_batch(batch: Batch) -> list[Row]:
 
 def _simulate_group(members: list, batch: Batch, rows: dict[str, Row]) -> None:
     """Integrate one group in one call and measure each member; failures become rows."""
-    from .simulate import SimulationError, simulate_prepared
+    from ..sim.simulate import SimulationError, simulate_prepared
 
     try:
         results = simulate_prepared([run for _, run in members])
@@ -202,8 +202,8 @@ def _simulate_group(members: list, batch: Batch, rows: dict[str, Row]) -> None:
 
 def _measure(task: Task, run, result, batch: Batch) -> Row:
     """The point's row: its metrics, and its trace file when ``save_traces`` asks for it."""
-    from .io import write_run
-    from .metrics import compute_metrics
+    from ..results.runfile import write_run
+    from ..results.metrics import compute_metrics
 
     try:
         metrics = compute_metrics(result, config=run.config)

@@ -17,10 +17,10 @@ from pathlib import Path
 import control
 import numpy as np
 
-from . import __version__
-from .experiment import RunOutcome, run_experiment
-from .loader import load_config
-from .plant import IDX
+from .. import __version__
+from ..experiment import RunOutcome, run_experiment
+from ..config.loader import load_config
+from ..model.names import IDX
 
 SCENARIOS = ("setpoint", "circle", "lqr_circle", "observer_slow", "observer_fast",
              "observer_slow_noisy", "observer_fast_noisy")

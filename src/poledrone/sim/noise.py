@@ -2,7 +2,7 @@
 
 ``std`` gives the standard deviation directly; ``psd`` is Simulink's band-limited white
 noise "noise power" (a PSD height), whose samples have variance ``psd / sample_time``
-(SPEC §3).  Channels are drawn in state order from ``numpy.random.default_rng(seed)``,
+(docs/model.md).  Channels are drawn in state order from ``numpy.random.default_rng(seed)``,
 so the same config and seed give identical noise.
 """
 
@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import STATE_NAMES, NoiseConfig
+from ..model.names import STATE_NAMES
+from ..config.schema import NoiseConfig
 
 
 @dataclass(frozen=True)
