@@ -30,7 +30,7 @@ def default_run_path(config: ExperimentConfig) -> Path:
     return RUNS_DIR / f"{config.name}.h5"
 
 
-def run_experiment(config: ExperimentConfig, *, out: Path | None = None, write: bool = True) -> RunOutcome:
+def run_experiment(config: ExperimentConfig, *, out: str | Path | None = None, write: bool = True) -> RunOutcome:
     """Design, simulate, measure and (by default) write one run.
 
     Parameters
@@ -48,5 +48,5 @@ def run_experiment(config: ExperimentConfig, *, out: Path | None = None, write: 
     metrics = compute_metrics(result, config=config)
     path = None
     if write:
-        path = write_run(out or default_run_path(config), config=config, design=d, result=result, metrics=metrics)
+        path = write_run(Path(out) if out is not None else default_run_path(config), config=config, design=d, result=result, metrics=metrics)
     return RunOutcome(config=config, design=d, result=result, metrics=metrics, path=path)
