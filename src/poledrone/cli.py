@@ -250,8 +250,9 @@ def reproduce(
 def sweep(
     config: ConfigArg,
     grid: Annotated[Optional[list[str]], typer.Option(
-        "--grid", help="PATH=VALUES: a comma list (YAML), linspace(a, b, n), logspace(a, b, n) or "
-                       "range(start, stop, step). Repeatable: the Cartesian product.")] = None,
+        "--grid", help="PATH=VALUES: a comma list (YAML), linspace(a, b, n), logspace(a, b, n), "
+                       "range(start, stop, step), uniform(lo, hi, n), normal(mean, std, n), lognormal(median, sigma, n) "
+                       "or truncnormal(mean, std, lo, hi, n). Repeatable: the Cartesian product.")] = None,
     zip_: Annotated[bool, typer.Option("--zip", help="Pair the grids' values instead of their product.")] = False,
     out: Annotated[Optional[Path], typer.Option("--out", help="Output folder (default results/sweeps/<name>/).")] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", help="Local processes (default: all cores).")] = None,
@@ -262,15 +263,17 @@ def sweep(
     scheduler: Annotated[Optional[str], typer.Option(
         "--scheduler", help="tcp://HOST:PORT of a Dask distributed scheduler (needs poledrone[dask]).")] = None,
     batch_size: Annotated[Optional[int], typer.Option("--batch-size", help="Points per worker call (default: auto).")] = None,
+    seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the random axes uniform(...), normal(...), "
+                                                               "lognormal(...), truncnormal(...) (default sweep.seed).")] = None,
     set_: SetOpt = None,
 ) -> None:
-    """Sweep config keys over a grid: batched, parallel, resumable; writes metrics.csv."""
+    """Sweep config keys over a grid: batched, parallel, resumable; writes metrics.csv (and summary.csv for random axes)."""
     from .sweep.engine import SweepInterrupted, run_sweep
 
     try:
         outcome = run_sweep(_load(config, set_), grid=tuple(grid or ()), zip_=zip_, out=out, workers=workers,
                             resume=resume, save_traces=save_traces, rank_by=rank_by, scheduler=scheduler,
-                            batch_size=batch_size)
+                            batch_size=batch_size, seed=seed)
     except SweepInterrupted as exc:
         fail(130, str(exc))
     for line in outcome.summary_lines(rank_by=rank_by):
@@ -315,6 +318,8 @@ def plot(
                                                  "in the sweep folder).")] = None,
     fmt: FormatOpt = "png",
     metric: Annotated[Optional[str], typer.Option("--metric", help="Sweep: the metric to chart.")] = None,
+    hist: Annotated[bool, typer.Option("--hist", help="Monte Carlo sweep: histograms of the metrics (--metric: "
+                                                      "only that one) with the summary's percentiles.")] = False,
     x: Annotated[Optional[str], typer.Option("--x", help="Sweep: swept key path on the x axis.")] = None,
     y: Annotated[Optional[str], typer.Option("--y", help="Sweep: a second swept key path (heatmap).")] = None,
     compare_observers: Annotated[bool, typer.Option(
@@ -326,6 +331,7 @@ def plot(
     from .plot.figures import FORMATS, PlotError
     from .plot.run import plot_run
     from .plot.observer import plot_observer_comparison
+    from .plot.histogram import plot_histograms
     from .plot.sweep import plot_sweep
 
     if fmt not in FORMATS:
@@ -342,12 +348,17 @@ def plot(
         elif paths[0].is_dir():
             if not (paths[0] / "metrics.csv").is_file():
                 fail(2, f"error: {paths[0]}: no metrics.csv (not a sweep folder)")
-            if metric is None:
-                fail(2, f"error: {paths[0]} is a sweep folder: give --metric")
-            written = plot_sweep(paths[0], metric=metric, x=x, y=y, out_dir=out, fmt=fmt)
+            if hist:
+                if x or y:
+                    fail(2, "error: --hist draws distributions: --x and --y do not apply")
+                written = plot_histograms(paths[0], metrics=(metric,) if metric else (), out_dir=out, fmt=fmt)
+            elif metric is None:
+                fail(2, f"error: {paths[0]} is a sweep folder: give --metric (or --hist for a Monte Carlo sweep)")
+            else:
+                written = plot_sweep(paths[0], metric=metric, x=x, y=y, out_dir=out, fmt=fmt)
         elif paths[0].suffix == ".h5" or paths[0].is_file():
-            if metric or x or y:
-                fail(2, "error: --metric, --x and --y apply to a sweep folder, not a run file")
+            if metric or x or y or hist:
+                fail(2, "error: --metric, --x, --y and --hist apply to a sweep folder, not a run file")
             written = plot_run(paths[0], out_dir=out, fmt=fmt)
         else:
             fail(2, f"error: {paths[0]}: no such run file or sweep folder")

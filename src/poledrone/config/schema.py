@@ -397,10 +397,11 @@ class SimulationConfig(Strict):
 
 # --------------------------------------------------------------------------- sweep
 class SweepConfig(Strict):
-    """A grid over config key paths; values are lists or range strings (see poledrone.sweep)."""
+    """A grid over config key paths; values are lists, range strings or random forms (see poledrone.sweep.grid)."""
 
     grid: dict[str, Union[list[Any], str]] = Field(default_factory=dict, strict=False)
     zip: bool = False
+    seed: Annotated[int, Field(ge=0)] = 0  # the generator random axes (uniform(...), ...) draw from
 
 
 # --------------------------------------------------------------------------- top level

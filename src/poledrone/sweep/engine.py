@@ -44,6 +44,7 @@ from ..config.loader import ConfigError, resolved_dict, validate
 from .progress import reporter_for
 from .runners import DaskCluster, InProcess, LocalPool, SweepError, WorkerDied, default_workers
 from ..results.table import Row, Table, all_metrics, columns, read_rows
+from .summary import SUMMARY_NAME, MonteCarloSummary, summarize, write_summary
 
 SWEEPS_DIR = Path("results/sweeps")
 TABLE_NAME = "metrics.csv"
@@ -70,6 +71,7 @@ class SweepPlan:
     base : base config, ``sweep`` section removed
     base_id : :func:`poledrone.grid.config_id` of ``base``
     axes, zip : the grid
+    seed : the seed random axes were drawn with
     points : one per distinct point, grid order
     header : the table's columns
     """
@@ -79,8 +81,14 @@ class SweepPlan:
     base_id: str
     axes: tuple[Axis, ...]
     zip: bool
+    seed: int
     points: tuple[Point, ...]
     header: tuple[str, ...]
+
+    @property
+    def monte_carlo(self) -> bool:
+        """Some axis holds random draws: the sweep ends with a summary."""
+        return any(a.drawn for a in self.axes)
 
     @property
     def metric_columns(self) -> tuple[str, ...]:
@@ -89,20 +97,26 @@ class SweepPlan:
         return tuple(c for c in self.header if c not in NOT_METRICS and c not in swept)
 
 
-def plan_sweep(config: ExperimentConfig, *, grid: Sequence[str] = (), zip_: bool = False) -> SweepPlan:
+def plan_sweep(config: ExperimentConfig, *, grid: Sequence[str] = (), zip_: bool = False,
+               seed: int | None = None) -> SweepPlan:
     """Expand and validate a sweep: the config's ``sweep`` section plus ``--grid`` options.
+
+    ``seed`` (default ``sweep.seed``) seeds the generator random axes draw from.
 
     Raises
     ------
     ConfigError : a malformed grid, or any point that does not validate (all listed)
     """
     section = config.sweep or SweepConfig()
-    axes = make_axes(section.grid, extra=grid)
+    seed = section.seed if seed is None else seed
+    if seed < 0:
+        raise ConfigError([f"--seed must be >= 0 (got {seed})"])
+    axes = make_axes(section.grid, extra=grid, seed=seed)
     base = config.model_copy(update={"sweep": None})
     points = build_points(base, expand(axes, zip_=zip_ or section.zip))
     header = columns([a.key for a in axes], [p.config for p in points])
     return SweepPlan(name=config.name, base=base, base_id=config_id(base), axes=axes,
-                     zip=zip_ or section.zip, points=tuple(points), header=header)
+                     zip=zip_ or section.zip, seed=seed, points=tuple(points), header=header)
 
 
 # --------------------------------------------------------------------------- folder
@@ -166,6 +180,8 @@ def _write_spec(path: Path, plan: SweepPlan) -> None:
     grid, zip_ = merged_grid(plan, _stored_grid(path) if path.exists() else None)
     data = resolved_dict(plan.base)
     data["sweep"] = {"grid": grid, "zip": zip_}
+    if plan.monte_carlo:  # the drawn values are stored; the seed records where they came from
+        data["sweep"]["seed"] = plan.seed
     from .. import __version__
 
     text = (f"# poledrone {__version__} sweep: the base config and grid of metrics.csv beside this file.\n"
@@ -257,6 +273,7 @@ class SweepOutcome:
     skipped: int
     elapsed_s: float
     rows: tuple[dict[str, str], ...]
+    summary: MonteCarloSummary | None = None  # a Monte Carlo sweep's (summary.csv beside the table)
 
     def counts(self) -> dict[str, int]:
         """Points by status."""
@@ -281,6 +298,8 @@ class SweepOutcome:
         lines = [f"sweep {self.plan.name}: {len(self.rows)} points ({self.ran} run now, {self.skipped} already done) "
                  f"in {self.elapsed_s:.1f} s",
                  f"table: {self.table}", f"status: {counts}"]
+        if self.summary is not None:
+            lines += [f"summary: {self.out_dir / SUMMARY_NAME}", *self.summary.lines()]
         best = self.top(rank_by, n=n)
         if not best:
             return lines + [f"no point has a value of {rank_by}"]
@@ -307,6 +326,7 @@ def run_sweep(
     rank_by: str = DEFAULT_RANK,
     scheduler: str | None = None,
     batch_size: int | None = None,
+    seed: int | None = None,
     reporter=None,
 ) -> SweepOutcome:
     """Run (or resume) a sweep and return its outcome.
@@ -324,6 +344,7 @@ def run_sweep(
     rank_by : metric for the summary's ranking (checked before running)
     scheduler : ``tcp://host:port`` of a Dask scheduler; replaces the local pool
     batch_size : points per worker call (default: up to 16, about 4 calls per worker)
+    seed : seed of the random axes (default ``sweep.seed``)
     reporter : progress (``start``/``done``/``stop``); default :func:`reporter_for` stdout
 
     Raises
@@ -338,7 +359,7 @@ def run_sweep(
         raise ConfigError([f"--workers must be >= 1 (got {workers})"])
     if batch_size is not None and batch_size < 1:
         raise ConfigError([f"--batch-size must be >= 1 (got {batch_size})"])
-    plan = plan_sweep(config, grid=grid, zip_=zip_)
+    plan = plan_sweep(config, grid=grid, zip_=zip_, seed=seed)
     if rank_by not in plan.metric_columns:
         raise ConfigError([f"--rank-by {rank_by}: not a metric of this sweep (one of {', '.join(plan.metric_columns)})"])
     out_dir = Path(out) if out is not None else SWEEPS_DIR / plan.name
@@ -396,8 +417,12 @@ def run_sweep(
             signal.signal(signal.SIGINT, sigint)
     _, rows = read_rows(table_path)
     latest = {r["id"]: r for r in rows if r["id"] in ids}
+    summary = None
+    if plan.monte_carlo:
+        summary = summarize(list(latest.values()), metrics=plan.metric_columns)
+        write_summary(summary, out_dir / SUMMARY_NAME)
     return SweepOutcome(plan=plan, out_dir=out_dir, table=table_path, ran=len(todo), skipped=already,
-                        elapsed_s=time.perf_counter() - t0, rows=tuple(latest.values()))
+                        elapsed_s=time.perf_counter() - t0, rows=tuple(latest.values()), summary=summary)
 
 
 def _ignore_sigint():

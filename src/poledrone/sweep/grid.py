@@ -4,7 +4,9 @@ A grid maps config key paths (``controller.state_weights.x.resonator.gain``) to 
 Values are a list (YAML) or a string: a comma list parsed as YAML
 (``0.5,0.6`` or ``[-1,-2,-5,-12],[-10,-20,-50,-120]``), ``linspace(a, b, n)``,
 ``logspace(a, b, n)`` (``10**a`` to ``10**b``, as numpy) or ``range(start, stop, step)``
-(stop excluded, floats allowed).  ``linspace`` and ``range`` give ints when all their
+(stop excluded, floats allowed), or a random form (``uniform``, ``normal``, ``lognormal``,
+``truncnormal``: :mod:`poledrone.sweep.sampling`) drawn from the sweep's seeded generator.
+``linspace`` and ``range`` give ints when all their
 arguments are integers and so is every value (``noise.seed=linspace(1, 3, 3)``).  Several
 paths make the Cartesian product (first path slowest); ``zip`` pairs them instead.  At most
 :data:`MAX_VALUES` values per path and :data:`MAX_POINTS` points per sweep (counted before
@@ -31,6 +33,7 @@ import numpy as np
 
 from ..config.schema import ExperimentConfig
 from ..config.loader import ConfigError, Override, format_value, apply_override, parse_override, resolved_dict, validate
+from .sampling import RANDOM_FORM, draw
 
 ID_LENGTH = 12
 MAX_PROBLEMS = 20
@@ -46,6 +49,7 @@ class Axis:
 
     path: tuple[str, ...]
     values: tuple[Any, ...]
+    drawn: bool = False  # the values are random draws (a Monte Carlo axis)
 
     @property
     def key(self) -> str:
@@ -140,13 +144,19 @@ def _finite(text: str, values: list[float]) -> list[float]:
     return values
 
 
-def parse_values(text: str, *, where: str = "") -> list[Any]:
-    """Expand a values string: a comma list (YAML), ``linspace``, ``logspace`` or ``range``.
+def is_random(text: str) -> bool:
+    """Whether a values string is a random form (``uniform(...)`` etc.)."""
+    return bool(RANDOM_FORM.match(text))
+
+
+def parse_values(text: str, *, where: str = "", rng: np.random.Generator | None = None) -> list[Any]:
+    """Expand a values string: a comma list (YAML), ``linspace``, ``logspace``, ``range`` or a random form.
 
     Parameters
     ----------
-    text : the values, e.g. ``"100,200"``, ``"linspace(100, 800, 16)"``
+    text : the values, e.g. ``"100,200"``, ``"linspace(100, 800, 16)"``, ``"uniform(0.4, 0.6, 200)"``
     where : prefix for error messages (e.g. ``--grid plant.mass=...``)
+    rng : the generator random forms draw from (default: a fresh ``default_rng(0)``)
 
     Returns
     -------
@@ -160,6 +170,10 @@ def parse_values(text: str, *, where: str = "") -> list[Any]:
     match = _FORM.match(text)
     if match:
         return _range_form(where, match.group(1).lower(), match.group(2))
+    match = RANDOM_FORM.match(text)
+    if match:
+        return draw(where, match.group(1), match.group(2), rng=rng if rng is not None else np.random.default_rng(0),
+                    max_values=MAX_VALUES)
     if not text.strip():
         raise ConfigError([f"{where}: no values"])
     try:  # the YAML rules of --set (1e-3 is a number)
@@ -172,13 +186,13 @@ def parse_values(text: str, *, where: str = "") -> list[Any]:
     return values
 
 
-def parse_grid_option(text: str) -> tuple[str, list[Any]]:
+def parse_grid_option(text: str, *, rng: np.random.Generator | None = None) -> tuple[str, list[Any]]:
     """Parse one ``--grid PATH=VALUES`` option into (dotted path, values)."""
     if "=" not in text:
         raise ConfigError([f"--grid {text}: expected PATH=VALUES"])
     key, raw = text.split("=", 1)
     key = key.strip()
-    return _check_key(key, f"--grid {text}"), parse_values(raw, where=f"--grid {text}")
+    return _check_key(key, f"--grid {text}"), parse_values(raw, where=f"--grid {text}", rng=rng)
 
 
 def _check_key(key: str, where: str) -> str:
@@ -191,22 +205,27 @@ def _check_key(key: str, where: str) -> str:
     return key
 
 
-def make_axes(grid: Mapping[str, Any], *, extra: Iterable[str] = ()) -> tuple[Axis, ...]:
-    """Axes from a ``sweep.grid`` mapping plus ``--grid`` options (which win on the same path)."""
-    entries: dict[str, list[Any]] = {}
+def make_axes(grid: Mapping[str, Any], *, extra: Iterable[str] = (), seed: int = 0) -> tuple[Axis, ...]:
+    """Axes from a ``sweep.grid`` mapping plus ``--grid`` options (which win on the same path).
+
+    Random forms draw, in this order, from one ``numpy.random.default_rng(seed)``.
+    """
+    rng = np.random.default_rng(seed)
+    entries: dict[str, tuple[list[Any], bool]] = {}
     for key, spec in grid.items():
         where = f"sweep.grid.{key}"
         _check_key(key, where)
-        values = parse_values(spec, where=where) if isinstance(spec, str) else list(spec)
+        values = parse_values(spec, where=where, rng=rng) if isinstance(spec, str) else list(spec)
         if not values:
             raise ConfigError([f"{where}: no values"])
         if len(values) > MAX_VALUES:
             raise _too_many(where, len(values))
-        entries[key] = values
+        entries[key] = (values, isinstance(spec, str) and is_random(spec))
     for text in extra:
-        key, values = parse_grid_option(text)
-        entries[key] = values
-    return tuple(Axis(path=tuple(key.split(".")), values=tuple(values)) for key, values in entries.items())
+        key, values = parse_grid_option(text, rng=rng)
+        entries[key] = (values, is_random(text.split("=", 1)[1]))
+    return tuple(Axis(path=tuple(key.split(".")), values=tuple(values), drawn=drawn)
+                 for key, (values, drawn) in entries.items())
 
 
 def expand(axes: tuple[Axis, ...], *, zip_: bool = False) -> list[tuple[tuple[str, Any], ...]]:
