@@ -167,3 +167,19 @@ def test_histogram_needs_a_monte_carlo_sweep(tmp_path):
     assert not (tmp_path / "summary.csv").exists()
     with pytest.raises(PlotError, match="no summary.csv"):
         histogram_figures(tmp_path)
+
+
+def test_points_that_differ_only_in_the_flown_plant_share_one_design(monkeypatch, tmp_path):
+    import poledrone.control.design as design_module
+    from poledrone.sweep.batch import design_key
+
+    calls = []
+    real = design_module.design
+    monkeypatch.setattr(design_module, "design", lambda config: calls.append(1) or real(config))
+    config = short({"design_plant": {"mass": 0.5}}, duration=0.1)
+    out = run_sweep(config, grid=("plant.mass=uniform(0.45, 0.55, 6)",), out=tmp_path, workers=1, reporter=Quiet(),
+                    batch_size=6)
+    assert len(out.rows) == 6 and len(calls) == 1
+    heavier = short({"design_plant": {"mass": 0.6}}, duration=0.1)
+    assert design_key(config) != design_key(heavier)
+    assert design_key(config) == design_key(short({"design_plant": {"mass": 0.5}, "plant": {"mass": 0.7}}, duration=0.1))

@@ -157,10 +157,14 @@ def run_batch(batch: Batch) -> list[Row]:
 
     rows: dict[str, Row] = {}
     groups: dict[tuple, list] = {}
+    designs: dict[str, Any] = {}  # points that differ only in the flown plant share one design
     for task in batch.tasks:
         try:
             config = validate(task.config, source=f"sweep point {task.id}")
-            d = design(config)
+            key = design_key(config)
+            if key not in designs:
+                designs[key] = design(config)
+            d = designs[key]
         except Exception as exc:  # DesignError: the Riccati equation refused; anything else: still this point only
             rows[task.id] = Row(id=task.id, values=task.values, status=DESIGN_FAILED,
                                 error=_error(exc, plain=(DesignError,)))
@@ -219,6 +223,12 @@ def _measure(task: Task, run, result, batch: Batch) -> Row:
             error = f"trace file not written: {_error(exc)}"
     return Row(id=task.id, values=task.values, status=result.status, metrics=tuple(metrics.flat().items()),
                error=error)
+
+
+def design_key(config: ExperimentConfig) -> str:
+    """What :func:`~poledrone.control.design.design` reads: the design plant, controller and observer (JSON)."""
+    parts = (config.model_plant, config.controller, config.observer)
+    return json.dumps([None if m is None else m.model_dump(mode="json") for m in parts], sort_keys=True)
 
 
 def _shape(value: Any) -> Any:
