@@ -84,7 +84,7 @@ def run(args, out: Path) -> int:
     from poledrone.sim.references import reference_positions
     from poledrone.sweep.runners import default_workers
     from poledrone.sim.simulate import closed_loop_derivative, loop_matrices
-    from poledrone.sweep.engine import plan_sweep, run_sweep
+    from poledrone.sweep.engine import SweepOptions, plan_sweep, run_sweep
 
     data = {"name": "bench_sweep"}
     if args.duration is not None:
@@ -108,7 +108,8 @@ def run(args, out: Path) -> int:
 
     # ------------------------------------------------------------------ poledrone sweep
     t0 = time.perf_counter()
-    outcome = run_sweep(config, grid=grid, zip_=True, out=out, workers=workers, save_traces="none", reporter=_Quiet())
+    outcome = run_sweep(config, options=SweepOptions(grid=grid, zip=True, out=out, workers=workers, save_traces="none"),
+                        reporter=_Quiet())
     t_sweep = time.perf_counter() - t0
     counts = outcome.counts()
     if outcome.ran != n:

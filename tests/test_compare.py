@@ -152,14 +152,15 @@ def test_design_failed_status_change_regresses(tmp_path):
 
 
 def test_real_sweep_table_against_itself_and_a_worse_copy(tmp_path):
-    from poledrone.sweep.engine import run_sweep
+    from poledrone.sweep.engine import SweepOptions, run_sweep
 
     class Quiet:
         def start(self, **kw): pass
         def done(self, rows): pass
         def stop(self): pass
 
-    run_sweep(short(duration=0.5), grid=["plant.mass=0.5,0.6"], out=tmp_path / "s", workers=1, reporter=Quiet())
+    run_sweep(short(duration=0.5), options=SweepOptions(grid=("plant.mass=0.5,0.6",), out=tmp_path / "s", workers=1),
+              reporter=Quiet())
     table = tmp_path / "s" / "metrics.csv"
     assert invoke("compare", table, table).exit_code == 0
     rows = list(csv.DictReader(table.open()))

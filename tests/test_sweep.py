@@ -25,7 +25,7 @@ from poledrone.sweep.grid import MAX_POINTS, MAX_VALUES, Axis, config_id, expand
 from poledrone.config.loader import ConfigError, load_config
 from poledrone.sweep.progress import LineReporter
 from poledrone.sim.simulate import fastest_mode, loop_matrices, substeps_for
-from poledrone.sweep.engine import SweepError, SweepInterrupted, merged_grid, plan_sweep, run_sweep
+from poledrone.sweep.engine import SweepError, SweepInterrupted, SweepOptions, merged_grid, plan_sweep, run_sweep
 from poledrone.results.table import applicable_metrics, read_rows
 
 runner = CliRunner()
@@ -51,10 +51,10 @@ class Quiet:
         pass
 
 
-def sweep(config, out, **kw):
+def sweep(config, out, *, reporter=None, **kw):
     kw.setdefault("workers", 1)
-    kw.setdefault("reporter", Quiet())
-    return run_sweep(config, out=out, **kw)
+    kw["zip"] = kw.pop("zip_", False)
+    return run_sweep(config, options=SweepOptions(out=out, **kw), reporter=reporter or Quiet())
 
 
 def table(out: Path) -> dict[str, dict[str, str]]:

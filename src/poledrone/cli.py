@@ -265,12 +265,12 @@ def sweep(
     set_: SetOpt = None,
 ) -> None:
     """Sweep config keys over a grid: batched, parallel, resumable; writes metrics.csv."""
-    from .sweep.engine import SweepInterrupted, run_sweep
+    from .sweep.engine import SweepInterrupted, SweepOptions, run_sweep
 
+    options = SweepOptions(grid=tuple(grid or ()), zip=zip_, out=out, workers=workers, resume=resume,
+                           save_traces=save_traces, rank_by=rank_by, scheduler=scheduler, batch_size=batch_size)
     try:
-        outcome = run_sweep(_load(config, set_), grid=tuple(grid or ()), zip_=zip_, out=out, workers=workers,
-                            resume=resume, save_traces=save_traces, rank_by=rank_by, scheduler=scheduler,
-                            batch_size=batch_size)
+        outcome = run_sweep(_load(config, set_), options=options)
     except SweepInterrupted as exc:
         fail(130, str(exc))
     for line in outcome.summary_lines(rank_by=rank_by):

@@ -12,14 +12,20 @@ Layout (netCDF4-compatible, so xarray opens it with ``engine="h5netcdf"``)::
                                  rk4_step_s, wall_time_s
 
 A temporary file in the target folder is renamed into place only once complete, so a
-crash or Ctrl-C leaves neither a half-written file nor a temporary one.
+crash or Ctrl-C leaves neither a half-written file nor a temporary one.  Ctrl-C or SIGTERM
+while the file is written is held until h5py has closed it (a KeyboardInterrupt inside
+h5py's cleanup would be swallowed), then raised: the temporary file is removed, nothing is
+renamed.  Only a hard kill (SIGKILL, power cut) leaves a temporary file, named after its
+process (:mod:`poledrone.results.atomic`); the next run writing into that folder removes it.
 """
 
 from __future__ import annotations
 
+import errno
 import json
-import os
-import tempfile
+import signal
+import threading
+from contextlib import contextmanager
 from pathlib import Path
 
 import control
@@ -32,6 +38,7 @@ from .. import __version__
 from ..config.schema import ExperimentConfig
 from ..control.design import Design
 from ..config.loader import resolved_dict
+from .atomic import finish, make_temporary, remove_dead_temporaries
 from .metrics import Metrics
 from ..model.names import INPUT_LONG_NAMES, INPUT_NAMES, INPUT_UNITS, STATE_LONG_NAMES, STATE_NAMES, STATE_UNITS
 from ..sim.simulate import ESTIMATE_NAMES, SimResult
@@ -113,21 +120,58 @@ def _write(f: h5py.File, *, config: ExperimentConfig, design: Design, result: Si
         m.attrs[key] = value
 
 
-def write_run(path: str | Path, *, config: ExperimentConfig, design: Design, result: SimResult, metrics: Metrics) -> Path:
-    """Write one run's HDF5 file atomically; returns the final path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+@contextmanager
+def _signals_held():
+    """Hold SIGINT and SIGTERM inside the block; yields the list of the signals that came.
+
+    Only where Ctrl-C is Python's own KeyboardInterrupt (the main thread of a command); a
+    sweep's pool worker, whose parent handles Ctrl-C, keeps its own handlers.
+    """
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        yield []
+        return
+    came: list[int] = []
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in saved:
+        signal.signal(s, lambda signum, frame: came.append(signum))
     try:
-        with h5py.File(tmp, "w", track_order=True) as f:
-            _write(f, config=config, design=design, result=result, metrics=metrics)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a run file is an ordinary file
-        os.replace(tmp, path)
+        yield came
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+
+
+def write_run(path: str | Path, *, config: ExperimentConfig, design: Design, result: SimResult, metrics: Metrics,
+              clean: bool = True) -> Path:
+    """Write one run's HDF5 file atomically; returns the final path.
+
+    Parameters
+    ----------
+    clean : first remove the dead temporary files of the target folder
+        (:func:`~poledrone.results.atomic.remove_dead_temporaries`)
+
+    Raises
+    ------
+    IsADirectoryError : ``path`` is a folder
+    KeyboardInterrupt : Ctrl-C or SIGTERM came while writing (no file written, no temporary left)
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a folder: give the run file's path (e.g. DIR/NAME.h5)", str(path))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if clean:
+        remove_dead_temporaries(path.parent)
+    tmp = make_temporary(path)
+    try:
+        with _signals_held() as came:
+            with h5py.File(tmp, "w", track_order=True) as f:
+                _write(f, config=config, design=design, result=result, metrics=metrics)
+        if came:
+            raise KeyboardInterrupt
+        finish(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     return path
 

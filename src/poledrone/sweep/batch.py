@@ -117,10 +117,15 @@ def _on_sigterm(signum, frame) -> None:
     os._exit(128 + signum)
 
 
-def init_worker() -> None:
-    """Pool initializer: leave Ctrl-C to the parent, clean exit on SIGTERM, one BLAS thread, then warm up."""
+def init_worker(parent: int | None = None) -> None:
+    """Pool initializer: leave Ctrl-C to the parent, clean exit on SIGTERM, die with ``parent``
+    (the sweep's pid), one BLAS thread, then warm up."""
+    from .signals import die_with_parent
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and terminates us
     signal.signal(signal.SIGTERM, _on_sigterm)
+    if parent is not None:
+        die_with_parent(parent)  # a sweep killed by SIGTERM or SIGKILL leaves no idle worker behind
     blas_threads(1).__enter__()  # a pool worker keeps it for life
     warm()
 
@@ -210,13 +215,14 @@ def _measure(task: Task, run, result, batch: Batch) -> Row:
     except Exception as exc:
         return Row(id=task.id, values=task.values, status=SIMULATION_FAILED,
                    error=f"computing the metrics: {_error(exc)}")
-    error = None
+    error = result.message if result.status != "completed" else None  # why the run stopped
     if batch.save_traces == "all" or (batch.save_traces == "failed" and result.status != "completed"):
         try:
             write_run(Path(batch.traces_dir) / f"{task.id}.h5", config=run.config, design=run.design,
-                      result=result, metrics=metrics)
+                      result=result, metrics=metrics, clean=False)  # the sweep cleaned the folder once
         except Exception as exc:  # the metrics stand; say why the file is missing
-            error = f"trace file not written: {_error(exc)}"
+            missing = f"trace file not written: {_error(exc)}"
+            error = f"{error}; {missing}" if error else missing
     return Row(id=task.id, values=task.values, status=result.status, metrics=tuple(metrics.flat().items()),
                error=error)
 

@@ -16,16 +16,15 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
+from contextlib import ExitStack
 from typing import Callable
 
 from .batch import Batch, init_worker, run_batch, run_batch_in_worker, warm
-from ..config.loader import ConfigError
+from .options import SweepError
 from ..sim.simulate import SimulationError
 from ..results.table import Row
 
-
-class SweepError(ConfigError):
-    """A sweep that cannot start (bad output folder, unreachable scheduler): exit 2."""
+__all__ = ["DaskCluster", "InProcess", "LocalPool", "SweepError", "WorkerDied", "default_workers", "start_runner"]
 
 
 class WorkerDied(SimulationError):
@@ -39,7 +38,7 @@ class WorkerDied(SimulationError):
 OnRows = Callable[[list[Row]], None]
 CONNECT_TIMEOUT_S = 10.0  # how long to try reaching a Dask scheduler
 TERMINATE_GRACE_S = 3.0  # how long a terminated worker may take to unwind (compiled code sees no signal)
-PARTIAL_TRACES = ".*.h5.*.tmp"  # io.write_run's temporary files
+PARTIAL_TRACES = ".*.h5.*.tmp"  # results.runfile.write_run's temporary files
 
 
 class InProcess:
@@ -72,7 +71,7 @@ class LocalPool:
         warm()  # compiled kernels are inherited by forked workers (spawned ones load numba's disk cache)
         method = "fork" if sys.platform == "linux" else "spawn"
         self.executor = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context(method),
-                                            initializer=init_worker)
+                                            initializer=init_worker, initargs=(os.getpid(),))
         return self
 
     def __exit__(self, exc_type, *exc) -> None:
@@ -156,3 +155,24 @@ def default_workers() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not on Linux
         return os.cpu_count() or 1
+
+
+def start_runner(stack: ExitStack, *, scheduler: str | None, workers: int | None,
+                 batches_for: Callable[[int], list[Batch]]) -> tuple[object, list[Batch]]:
+    """Choose and enter (on ``stack``) where the batches run; returns the runner and the batches.
+
+    With ``scheduler``, the Dask cluster (batches sized for ``workers``, default its threads);
+    otherwise ``min(workers, batches)`` local processes (default all cores), or this process
+    when that is one.  ``batches_for(slots)`` cuts the points into batches for ``slots`` workers.
+
+    Raises
+    ------
+    SweepError : the scheduler is unreachable or dask is not installed
+    """
+    cluster = stack.enter_context(DaskCluster(scheduler)) if scheduler else None
+    slots = workers or (cluster.slots() if cluster is not None else default_workers())
+    batches = batches_for(slots)
+    if cluster is not None:
+        return cluster, batches
+    n_proc = min(slots, len(batches))
+    return stack.enter_context(LocalPool(n_proc) if n_proc > 1 else InProcess()), batches

@@ -1,0 +1,57 @@
+"""Planning a sweep: the validated points and the table's columns, before any folder or process."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+from ..config.schema import ExperimentConfig, SweepConfig
+from ..results.table import columns
+from .grid import Axis, Point, build_points, config_id, expand, make_axes
+
+NOT_METRICS = ("id", "status", "error")
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """The validated points of a sweep and the table they fill.
+
+    Attributes
+    ----------
+    name : sweep name (the base config's)
+    base : base config, ``sweep`` section removed
+    base_id : :func:`poledrone.sweep.grid.config_id` of ``base``
+    axes, zip : the grid
+    points : one per distinct point, grid order
+    header : the table's columns
+    """
+
+    name: str
+    base: ExperimentConfig
+    base_id: str
+    axes: tuple[Axis, ...]
+    zip: bool
+    points: tuple[Point, ...]
+    header: tuple[str, ...]
+
+    @property
+    def metric_columns(self) -> tuple[str, ...]:
+        """Columns that hold metrics."""
+        swept = {a.key for a in self.axes}
+        return tuple(c for c in self.header if c not in NOT_METRICS and c not in swept)
+
+
+def plan_sweep(config: ExperimentConfig, *, grid: Sequence[str] = (), zip_: bool = False) -> SweepPlan:
+    """Expand and validate a sweep: the config's ``sweep`` section plus ``--grid`` options.
+
+    Raises
+    ------
+    ConfigError : a malformed grid, or any point that does not validate (all listed)
+    """
+    section = config.sweep or SweepConfig()
+    axes = make_axes(section.grid, extra=grid)
+    base = config.model_copy(update={"sweep": None})
+    points = build_points(base, expand(axes, zip_=zip_ or section.zip))
+    header = columns([a.key for a in axes], [p.config for p in points])
+    return SweepPlan(name=config.name, base=base, base_id=config_id(base), axes=axes,
+                     zip=zip_ or section.zip, points=tuple(points), header=header)
