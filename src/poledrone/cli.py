@@ -60,8 +60,11 @@ def guarded(fn):
         from .control.design import DesignError
         from .sim.simulate import SimulationError
 
+        from .shell import command_process
+
         try:
-            return fn(*args, **kwargs)
+            with command_process():  # stdout may close under us; SIGTERM is a Ctrl-C
+                return fn(*args, **kwargs)
         except Exit as exc:
             lines, code = exc.lines, exc.code
         except ConfigError as exc:
@@ -201,6 +204,13 @@ def _print_metrics(metrics: dict) -> None:
         print(f"  {key:<{width}}  {shown}")
 
 
+def _status_line(status: str, message: str) -> str:
+    """``completed 15 s``, not ``completed (completed 15 s)``: the status once."""
+    if message.split(" ", 1)[0] == status.split("_", 1)[0]:
+        return message
+    return f"{status} ({message})" if message else status
+
+
 @app.command()
 @guarded
 def run(
@@ -214,11 +224,21 @@ def run(
     from .experiment import run_experiment
 
     outcome = run_experiment(_load(config, set_), out=out)
+    try:
+        _report_run(outcome, json_out=json_out, plot=plot)
+    except KeyboardInterrupt:  # interrupted after the file was renamed into place: the run is not kept
+        outcome.path.unlink(missing_ok=True)
+        raise
+    if outcome.result.status != "completed":
+        fail(1, f"error: run {outcome.result.status}: {outcome.result.message}")
+
+
+def _report_run(outcome, *, json_out: bool, plot: bool) -> None:
     metrics = outcome.metrics.flat()
     if json_out:
         print(json.dumps(_clean(outcome.metrics.as_dict())))
     else:
-        print(f"{outcome.config.name}: {outcome.result.status} ({outcome.result.message})")
+        print(f"{outcome.config.name}: {_status_line(outcome.result.status, outcome.result.message)}")
         print(f"wrote {outcome.path}")
         _print_metrics(metrics)
     if plot:
@@ -226,8 +246,6 @@ def run(
 
         for path in plot_run(outcome.path, out_dir=outcome.path.parent):
             _err(f"figure {path}")
-    if outcome.result.status != "completed":
-        fail(1, f"error: run {outcome.result.status}: {outcome.result.message}")
 
 
 @app.command()
@@ -376,6 +394,22 @@ def plot_weights(
         _err(f"{cfg.name}: plain LQR has no frequency-shaped weights; drawing the constant Q and R diagonals")
     for path in make_plot(cfg, out_dir=out, fmt=fmt):
         print(f"wrote {path}")
+
+
+def _version(value: bool) -> None:
+    if value:
+        from . import __version__
+
+        print(f"poledrone {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    """poledrone: FS-LQR experiments on a pole-balancing quadcopter (thesis reproduction)."""
 
 
 def main() -> None:
