@@ -12,7 +12,7 @@ import poledrone
 PACKAGE = Path(poledrone.__file__).parent
 # bottom to top: a module may import its own stage and the stages before it
 STAGES = ("model", "config", "control", "sim", "results", "experiment", "sweep", "plot", "report", "cli")
-TOP_LEVEL = {"experiment": "experiment", "cli": "cli", "__main__": "cli", "__init__": "model"}
+TOP_LEVEL = {"experiment": "experiment", "cli": "cli", "shell": "cli", "__main__": "cli", "__init__": "model"}
 
 
 def stage_of(module: str) -> str:

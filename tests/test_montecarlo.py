@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from conftest import CONFIGS, short
 from poledrone.cli import app
 from poledrone.config.loader import ConfigError, load_config
-from poledrone.sweep.engine import plan_sweep, run_sweep
+from poledrone.sweep.engine import SweepOptions, plan_sweep, run_sweep
 from poledrone.sweep.grid import make_axes, parse_values
 from poledrone.sweep.summary import read_summary, summarize, wilson_interval
 
@@ -107,12 +107,13 @@ def test_summary_percentiles_over_completed_points_only():
 def test_monte_carlo_sweep_writes_a_summary_and_resumes(tmp_path):
     config = short(duration=0.3)
     grid = ("plant.mass=uniform(0.45, 0.55, 4)", "noise.seed=0,1")
-    first = run_sweep(config, grid=grid, out=tmp_path, workers=1, reporter=Quiet(), seed=3)
+    options = SweepOptions(grid=grid, out=tmp_path, workers=1, seed=3)
+    first = run_sweep(config, options=options, reporter=Quiet())
     assert first.plan.monte_carlo and len(first.rows) == 8 and first.ran == 8
     summary = read_summary(tmp_path / "summary.csv")
     assert summary.total == 8 and summary.completed == 8
     assert_allclose(summary.success.estimate, 1.0)
-    again = run_sweep(config, grid=grid, out=tmp_path, workers=1, reporter=Quiet(), seed=3)
+    again = run_sweep(config, options=options, reporter=Quiet())
     assert again.ran == 0 and again.skipped == 8  # same seed: same ids, nothing to run
     other = plan_sweep(config, grid=grid, seed=4)
     assert {p.id for p in other.points}.isdisjoint({r["id"] for r in first.rows})
@@ -150,7 +151,8 @@ def test_histogram_marks_the_percentiles(tmp_path):
     from poledrone.plot.histogram import histogram_figures
 
     config = short(duration=0.2)
-    run_sweep(config, grid=("plant.mass=uniform(0.45, 0.55, 3)",), out=tmp_path, workers=1, reporter=Quiet())
+    run_sweep(config, options=SweepOptions(grid=("plant.mass=uniform(0.45, 0.55, 3)",), out=tmp_path, workers=1),
+              reporter=Quiet())
     fig = histogram_figures(tmp_path, metrics=("rms_position_error_m",))["histograms"]
     summary = read_summary(tmp_path / "summary.csv")
     q = {x.name: x for x in summary.quantities}["rms_position_error_m"]
@@ -163,7 +165,7 @@ def test_histogram_needs_a_monte_carlo_sweep(tmp_path):
     from poledrone.plot.histogram import histogram_figures
 
     config = short(duration=0.1)
-    run_sweep(config, grid=("plant.mass=0.5,0.55",), out=tmp_path, workers=1, reporter=Quiet())
+    run_sweep(config, options=SweepOptions(grid=("plant.mass=0.5,0.55",), out=tmp_path, workers=1), reporter=Quiet())
     assert not (tmp_path / "summary.csv").exists()
     with pytest.raises(PlotError, match="no summary.csv"):
         histogram_figures(tmp_path)
@@ -177,8 +179,8 @@ def test_points_that_differ_only_in_the_flown_plant_share_one_design(monkeypatch
     real = design_module.design
     monkeypatch.setattr(design_module, "design", lambda config: calls.append(1) or real(config))
     config = short({"design_plant": {"mass": 0.5}}, duration=0.1)
-    out = run_sweep(config, grid=("plant.mass=uniform(0.45, 0.55, 6)",), out=tmp_path, workers=1, reporter=Quiet(),
-                    batch_size=6)
+    out = run_sweep(config, options=SweepOptions(grid=("plant.mass=uniform(0.45, 0.55, 6)",), out=tmp_path, workers=1,
+                                                 batch_size=6), reporter=Quiet())
     assert len(out.rows) == 6 and len(calls) == 1
     heavier = short({"design_plant": {"mass": 0.6}}, duration=0.1)
     assert design_key(config) != design_key(heavier)
