@@ -191,3 +191,31 @@ def test_thesis_margins_reference_values(thesis):
     assert_allclose(m.motor_lag.tau_m, 44.29e-3, rtol=1e-3)
     assert_allclose(m.sample_time.Ts, 3.204e-3, rtol=1e-3)
     assert_allclose(m.disk.all_loops.alpha, 1.274, rtol=1e-3)
+
+
+def test_sweep_margins_match_the_full_computation(thesis):
+    _, m = thesis
+    cells = margins.sweep_margins(design(load_config(CONFIGS / "circle.yaml")))
+    assert set(cells) == set(margins.SWEEP_MARGINS)
+    assert_allclose(cells["delay_margin_s"], m.delay.tau, rtol=1e-4)
+    assert_allclose(cells["motor_lag_margin_s"], m.motor_lag.tau_m, rtol=1e-3)
+
+
+def test_sweep_with_margins_columns(tmp_path):
+    from typer.testing import CliRunner
+
+    from poledrone.cli import app
+    from poledrone.results.table import read_rows
+
+    out = tmp_path / "s"
+    result = CliRunner().invoke(app, ["sweep", str(CONFIGS / "circle.yaml"), "--grid",
+                                      "controller.state_weights.wx=5,50", "--margins", "--rank-by", "delay_margin_s",
+                                      "--set", "simulation.duration=0.1", "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    header, rows = read_rows(out / "metrics.csv")
+    assert header[-4:] == ("delay_margin_s", "motor_lag_margin_s", "status", "error")
+    by_gain = {r["controller.state_weights.wx"]: float(r["delay_margin_s"]) for r in rows}
+    expected = margins.sweep_margins(design(load_config(CONFIGS / "circle.yaml",
+                                                        overrides=["controller.state_weights.wx=5"])))
+    assert_allclose(by_gain["5"], expected["delay_margin_s"], rtol=1e-12)
+    assert_allclose(by_gain["50"], 1.6602e-3, rtol=1e-3)  # the thesis weight

@@ -281,6 +281,8 @@ def sweep(
     scheduler: Annotated[Optional[str], typer.Option(
         "--scheduler", help="tcp://HOST:PORT of a Dask distributed scheduler (needs poledrone[dask]).")] = None,
     batch_size: Annotated[Optional[int], typer.Option("--batch-size", help="Points per worker call (default: auto).")] = None,
+    margins: Annotated[bool, typer.Option("--margins", help="Add each design's delay and motor-lag margins (s) "
+                                                           "to its row: delay_margin_s, motor_lag_margin_s.")] = False,
     seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the random axes uniform(...), normal(...), "
                                                                "lognormal(...), truncnormal(...) (default sweep.seed).")] = None,
     set_: SetOpt = None,
@@ -290,7 +292,7 @@ def sweep(
 
     options = SweepOptions(grid=tuple(grid or ()), zip=zip_, out=out, workers=workers, resume=resume,
                            save_traces=save_traces, rank_by=rank_by, scheduler=scheduler, batch_size=batch_size,
-                           seed=seed)
+                           seed=seed, margins=margins)
     try:
         outcome = run_sweep(_load(config, set_), options=options)
     except SweepInterrupted as exc:

@@ -126,7 +126,7 @@ def discrete_delay_stable(A_ol, B_ol, C_ol, *, step: float, k: int) -> bool:
 
 def delay_margin(A, B, Ac, Bc, Cc, Dc, *, tol: float = 1e-6, step: float | None = None,
                  steps_per_margin: int = 50, w_min: float = 1e-3, w_max: float = 1e5,
-                 per_decade: int = 2000) -> DelayMargin:
+                 per_decade: int = 2000, check: bool = True) -> DelayMargin:
     """Largest common pure delay on all plant inputs keeping the loop stable.
 
     Parameters
@@ -137,6 +137,7 @@ def delay_margin(A, B, Ac, Bc, Cc, Dc, *, tol: float = 1e-6, step: float | None 
     steps_per_margin : default resolution of the cross-check (its error is ~1/steps_per_margin)
     w_min, w_max : rad/s — frequency grid bounds (w_max raised to 100 x the fastest closed-loop mode)
     per_decade : grid points per decade
+    check : run the sampled cross-check (``tau_discrete``, ``agreement`` nan without it)
 
     Returns
     -------
@@ -152,6 +153,10 @@ def delay_margin(A, B, Ac, Bc, Cc, Dc, *, tol: float = 1e-6, step: float | None 
         w_c, tau, err = found[0]
     else:
         w_c, tau, err = math.nan, math.inf, 0.0
+    if not check:
+        return DelayMargin(tau=tau, omega=w_c, tol=max(err, tol * tau) if math.isfinite(tau) else 0.0,
+                           crossings=tuple((w, t) for w, t, _ in found), tau_discrete=(math.nan, math.nan),
+                           step=math.nan, agreement=math.nan)
     h = step if step is not None else (tau / steps_per_margin if math.isfinite(tau) else 1e-3)
     k_grid = [0] + [2 ** i for i in range(0, int(math.log2(4 * steps_per_margin)) + 2)]
     br = scan_bisect(lambda k: discrete_delay_stable(A_ol, B_ol, C_ol, step=h, k=int(k)), k_grid,
@@ -404,3 +409,15 @@ def margins_of_design(design, *, design_plant: PlantParams, plant: PlantParams, 
 
     return compute_margins(design.linear.A, design.linear.B, *design.controller_ss(), plant_at=plant_at,
                            design_mass=design_plant.mass, tol=tol)
+
+
+SWEEP_MARGINS = ("delay_margin_s", "motor_lag_margin_s")  # the columns ``poledrone sweep --margins`` adds
+
+
+def sweep_margins(design, *, tol: float = 1e-4) -> dict[str, float]:
+    """The cheap margins of a design, as sweep table cells (s): delay (exact method, no
+    sampled cross-check, 200 frequencies per decade) and motor lag."""
+    loop = (design.linear.A, design.linear.B, *design.controller_ss())
+    delay = delay_margin(*loop, tol=tol, per_decade=200, check=False)
+    lag = motor_lag_margin(*loop, tol=tol)
+    return {"delay_margin_s": float(delay.tau), "motor_lag_margin_s": float(lag.tau_m)}

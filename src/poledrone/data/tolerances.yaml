@@ -40,5 +40,9 @@ metrics:
   settling_time_s: {atol: 1.5e-3, rtol: 0.0}   # sampled every dt: allow one sample
   overshoot_pct: {atol: 1.0e-6}
 
+  # design margins of `sweep --margins` (s): more is better
+  delay_margin_s: {rtol: 1.0e-4, direction: higher}
+  motor_lag_margin_s: {rtol: 1.0e-4, direction: higher}
+
   # observer estimation error (m, m/s)
   "observer_rms_error.*": {atol: 1.0e-12}

@@ -70,8 +70,9 @@ def applicable_metrics(config: ExperimentConfig) -> tuple[str, ...]:
     return tuple(out)
 
 
-def columns(swept: Iterable[str], configs: Iterable[ExperimentConfig]) -> tuple[str, ...]:
-    """Header of a sweep table over ``swept`` paths whose points are ``configs``."""
+def columns(swept: Iterable[str], configs: Iterable[ExperimentConfig], *, extra: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """Header of a sweep table over ``swept`` paths whose points are ``configs``; ``extra``
+    columns (the design margins of ``sweep --margins``) follow the metrics."""
     needed: set[str] = set()
     order: list[str] = []
     for config in configs:
@@ -82,7 +83,7 @@ def columns(swept: Iterable[str], configs: Iterable[ExperimentConfig]) -> tuple[
     # keep Metrics order even when points differ in which metrics apply
     rank = {name: i for i, name in enumerate(all_metrics())}
     order.sort(key=lambda name: rank[name])
-    return ("id", *swept, *order, "status", "error")
+    return ("id", *swept, *order, *extra, "status", "error")
 
 
 def all_metrics() -> tuple[str, ...]:

@@ -16,6 +16,7 @@ to a process pool or a Dask worker.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import json
 import math
 import os
@@ -49,6 +50,7 @@ class Batch:
     tasks: tuple[Task, ...]
     traces_dir: str
     save_traces: str
+    margins: bool = False  # add the design's delay and motor-lag margins to each row
 
 
 def warm() -> None:
@@ -163,6 +165,8 @@ def run_batch(batch: Batch) -> list[Row]:
     rows: dict[str, Row] = {}
     groups: dict[tuple, list] = {}
     designs: dict[str, Any] = {}  # points that differ only in the flown plant share one design
+    margins: dict[str, tuple] = {}  # and its margins (--margins)
+    extra: dict[str, tuple] = {}  # task id -> its design's margin cells
     for task in batch.tasks:
         try:
             config = validate(task.config, source=f"sweep point {task.id}")
@@ -170,6 +174,10 @@ def run_batch(batch: Batch) -> list[Row]:
             if key not in designs:
                 designs[key] = design(config)
             d = designs[key]
+            if batch.margins:
+                if key not in margins:
+                    margins[key] = _margins(d)
+                extra[task.id] = margins[key]
         except Exception as exc:  # DesignError: the Riccati equation refused; anything else: still this point only
             rows[task.id] = Row(id=task.id, values=task.values, status=DESIGN_FAILED,
                                 error=_error(exc, plain=(DesignError,)))
@@ -183,7 +191,22 @@ def run_batch(batch: Batch) -> list[Row]:
         groups.setdefault(run.batch_key, []).append((task, run))
     for members in groups.values():
         _simulate_group(members, batch, rows)
-    return [rows[t.id] for t in batch.tasks]
+    return [_with(rows[t.id], extra.get(t.id, ())) for t in batch.tasks]
+
+
+def _margins(d) -> tuple[tuple[str, float], ...]:
+    """The design's sweep margins as row cells; NaN where they could not be computed."""
+    from ..control.margins import SWEEP_MARGINS, sweep_margins
+
+    try:
+        return tuple(sweep_margins(d).items())
+    except Exception:  # a margin is information about the point, never a reason to lose its row
+        return tuple((name, math.nan) for name in SWEEP_MARGINS)
+
+
+def _with(row: Row, cells: tuple) -> Row:
+    """``row`` with extra metric cells (the design margins)."""
+    return dataclasses.replace(row, metrics=row.metrics + cells) if cells else row
 
 
 def _simulate_group(members: list, batch: Batch, rows: dict[str, Row]) -> None:
@@ -256,7 +279,7 @@ def _structure(config: ExperimentConfig) -> str:
 
 
 def make_batches(points: Iterable[Point], *, workers: int, batch_size: int | None, traces_dir: Path,
-                 save_traces: str) -> list[Batch]:
+                 save_traces: str, margins: bool = False) -> list[Batch]:
     """Group points by structure and cut each group into batches."""
     groups: dict[str, list[Point]] = {}
     for p in points:
@@ -266,5 +289,5 @@ def make_batches(points: Iterable[Point], *, workers: int, batch_size: int | Non
         size = batch_size or max(1, min(MAX_BATCH, math.ceil(len(members) / (4 * workers))))
         for i in range(0, len(members), size):
             tasks = tuple(Task(id=p.id, values=p.values, config=resolved_dict(p.config)) for p in members[i:i + size])
-            batches.append(Batch(tasks=tasks, traces_dir=str(traces_dir), save_traces=save_traces))
+            batches.append(Batch(tasks=tasks, traces_dir=str(traces_dir), save_traces=save_traces, margins=margins))
     return batches

@@ -133,7 +133,7 @@ def run_sweep(config: ExperimentConfig, *, options: SweepOptions = SweepOptions(
     SweepInterrupted : Ctrl-C or SIGTERM; the table keeps the finished points
     WorkerDied : a local worker process died (a ``SimulationError``); the table keeps the finished points
     """
-    plan = plan_sweep(config, grid=options.grid, zip_=options.zip, seed=options.seed)
+    plan = plan_sweep(config, grid=options.grid, zip_=options.zip, seed=options.seed, margins=options.margins)
     if options.rank_by not in plan.metric_columns:
         raise ConfigError([f"--rank-by {options.rank_by}: not a metric of this sweep "
                            f"(one of {', '.join(plan.metric_columns)})"])
@@ -189,7 +189,8 @@ def _execute(stack: ExitStack, plan: SweepPlan, options: SweepOptions, folder: F
     runner, batches = start_runner(
         stack, scheduler=options.scheduler, workers=options.workers,
         batches_for=lambda slots: make_batches(todo, workers=slots, batch_size=options.batch_size,
-                                               traces_dir=out_dir.resolve(), save_traces=options.save_traces))
+                                               traces_dir=out_dir.resolve(), save_traces=options.save_traces,
+                                               margins=options.margins))
     write_spec(out_dir / SPEC_NAME, plan)
     table = stack.enter_context(Table(count.table, folder.header))
 

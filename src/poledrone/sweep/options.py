@@ -28,6 +28,7 @@ class SweepOptions:
     scheduler : ``tcp://host:port`` of a Dask scheduler; replaces the local pool
     batch_size : points per worker call (default: up to 16, about 4 calls per worker)
     seed : seed of the random axes (default: the config's ``sweep.seed``)
+    margins : add each design's delay and motor-lag margins (s) to its row
 
     Raises
     ------
@@ -44,6 +45,7 @@ class SweepOptions:
     scheduler: str | None = None
     batch_size: int | None = field(default=None)
     seed: int | None = None
+    margins: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "grid", tuple(self.grid))

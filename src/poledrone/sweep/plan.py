@@ -7,6 +7,7 @@ from typing import Sequence
 
 from ..config.loader import ConfigError
 from ..config.schema import ExperimentConfig, SweepConfig
+from ..control.margins import SWEEP_MARGINS
 from ..results.table import columns
 from .grid import Axis, Point, build_points, config_id, expand, make_axes
 
@@ -50,10 +51,11 @@ class SweepPlan:
 
 
 def plan_sweep(config: ExperimentConfig, *, grid: Sequence[str] = (), zip_: bool = False,
-               seed: int | None = None) -> SweepPlan:
+               seed: int | None = None, margins: bool = False) -> SweepPlan:
     """Expand and validate a sweep: the config's ``sweep`` section plus ``--grid`` options.
 
-    ``seed`` (default ``sweep.seed``) seeds the generator random axes draw from.
+    ``seed`` (default ``sweep.seed``) seeds the generator random axes draw from; ``margins``
+    adds the design-margin columns (:data:`~poledrone.control.margins.SWEEP_MARGINS`).
 
     Raises
     ------
@@ -66,6 +68,6 @@ def plan_sweep(config: ExperimentConfig, *, grid: Sequence[str] = (), zip_: bool
     axes = make_axes(section.grid, extra=grid, seed=seed)
     base = config.model_copy(update={"sweep": None})
     points = build_points(base, expand(axes, zip_=zip_ or section.zip))
-    header = columns([a.key for a in axes], [p.config for p in points])
+    header = columns([a.key for a in axes], [p.config for p in points], extra=SWEEP_MARGINS if margins else ())
     return SweepPlan(name=config.name, base=base, base_id=config_id(base), axes=axes,
                      zip=zip_ or section.zip, seed=seed, points=tuple(points), header=header)
