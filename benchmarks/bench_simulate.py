@@ -62,6 +62,7 @@ def run(args, cache_dir) -> int:
     from scipy.integrate import solve_ivp
 
     import poledrone.sim.simulate as psim
+    from poledrone.sim import kernel
     from poledrone.model.names import INPUT_NAMES, STATE_NAMES
     from poledrone.control.design import design
     from poledrone.config.loader import config_from_dict
@@ -105,10 +106,11 @@ def run(args, cache_dir) -> int:
     t_pd, t_pd_med = min(times), statistics.median(times)
     assert res.status == "completed", res.message
     assert np.array_equal(res.states, first.states), "repeat runs differ"
-    hits = sum(psim._integrate.stats.cache_hits.values()) + sum(psim._deriv.stats.cache_hits.values())
-    misses = sum(psim._integrate.stats.cache_misses.values()) + sum(psim._deriv.stats.cache_misses.values())
+    compiled = (kernel.integrate, kernel.derivative)
+    hits = sum(sum(f.stats.cache_hits.values()) for f in compiled)
+    misses = sum(sum(f.stats.cache_misses.values()) for f in compiled)
     origin = ("compiled from scratch (--cold, empty cache)" if cache_dir else
-              f"numba cache {psim._integrate.stats.cache_path}: {hits} hit(s), {misses} miss(es)")
+              f"numba cache {kernel.integrate.stats.cache_path}: {hits} hit(s), {misses} miss(es)")
     print("poledrone (simulate(config, design): loop assembly, stability check, numba RK4, result arrays)")
     print(f"  first call (warm-up, excluded): {t_first:.3f} s -> compile/cache-load overhead "
           f"~{t_first - t_pd_med:.3f} s; {origin}")

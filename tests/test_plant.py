@@ -92,7 +92,8 @@ def thesis_pole_rows(x: np.ndarray, acc: np.ndarray, L: float, g: float, *, iter
 
 # --------------------------------------------------------------------------- equilibrium
 def test_plant_vector_layout():
-    assert_allclose(plant_vector(ODD), [0.73, 2.1e-3, 4.4e-3, 6.7e-3, 0.63, 9.69], rtol=0, atol=0)
+    # [m, Jx, Jy, Jz, L, g, m_p, l_c, I_p]: a massless point-mass pole has l_c = L, I_p = 0
+    assert_allclose(plant_vector(ODD), [0.73, 2.1e-3, 4.4e-3, 6.7e-3, 0.63, 9.69, 0.0, 0.63, 0.0], rtol=0, atol=0)
 
 
 @pytest.mark.parametrize("plant", [DEFAULT, ODD], ids=["default", "odd"])

@@ -154,7 +154,7 @@ def test_batched_members_keep_their_own_bounds():
 
 def test_noise_is_held_over_each_rk4_step(monkeypatch):
     """The step from t_k to t_k+1 sees only sample k: changing sample j leaves the trace up to t_j unchanged."""
-    import poledrone.sim.simulate as sim
+    import poledrone.sim.loop as loop
     from poledrone.sim.noise import NoiseSchedule, noise_schedule
 
     data = {"observer": OBSERVER, "noise": {"seed": 1, "signals": {"a": {"std": 0.01}}}}
@@ -163,13 +163,13 @@ def test_noise_is_held_over_each_rk4_step(monkeypatch):
     base = simulate(config, d)
     j = 50
 
-    def bumped(noise, *, duration, dt):
-        s = noise_schedule(noise, duration=duration, dt=dt)
+    def bumped(noise, *, duration, dt, rng=None):
+        s = noise_schedule(noise, duration=duration, dt=dt, rng=rng)
         values = s.values.copy()
         values[j] += 1.0
         return NoiseSchedule(channels=s.channels, sample_times=s.sample_times, std=s.std, values=values)
 
-    monkeypatch.setattr(sim, "noise_schedule", bumped)
+    monkeypatch.setattr(loop, "noise_schedule", bumped)
     other = simulate(config, d)
     assert_array_equal(other.estimates[: j + 1], base.estimates[: j + 1])
     assert not np.array_equal(other.estimates[j + 1], base.estimates[j + 1])

@@ -48,11 +48,13 @@ class PlantConfig(Strict):
     inertia: tuple[Positive, Positive, Positive] = Field((3.2e-3, 3.2e-3, 5.5e-3), strict=False)
     pole_length: Positive = 1.0
     gravity: Positive = 9.81
+    pole_mass: NonNegative = 0.0
+    pole_kind: Literal["point_mass", "uniform_rod"] = "point_mass"
 
     def params(self) -> PlantParams:
         """The plain parameters the model takes."""
         return PlantParams(mass=self.mass, inertia=tuple(self.inertia), pole_length=self.pole_length,
-                           gravity=self.gravity)
+                           gravity=self.gravity, pole_mass=self.pole_mass, pole_kind=self.pole_kind)
 
 
 # --------------------------------------------------------------------------- weights
@@ -198,7 +200,15 @@ def _merge_defaults(value: Any, defaults: dict[str, Any]) -> Any:
 Feedback = Literal["state", "observer"]
 
 
-class FSLQRConfig(Strict):
+class ControllerTiming(Strict):
+    """When the controller acts: continuously (the thesis) or sampled every ``sample_time`` s
+    (filters and observer discretized exactly, command held), after ``delay`` s of latency."""
+
+    sample_time: Positive | None = None
+    delay: NonNegative = 0.0
+
+
+class FSLQRConfig(ControllerTiming):
     """Frequency-shaped LQR (thesis 4.5-4.6)."""
 
     kind: Literal["fslqr"] = "fslqr"
@@ -221,7 +231,7 @@ class FSLQRConfig(Strict):
         return _merge_defaults(value, THESIS_INPUT_WEIGHTS)
 
 
-class LQRConfig(Strict):
+class LQRConfig(ControllerTiming):
     """Plain LQR on the 16-state model with diagonal Q and R."""
 
     kind: Literal["lqr"]
@@ -395,12 +405,95 @@ class SimulationConfig(Strict):
         return int(round(self.duration / self.dt))
 
 
+# --------------------------------------------------------------------------- actuators
+class IdealActuators(Strict):
+    """The plant receives the commanded thrust and torques (the thesis)."""
+
+    kind: Literal["ideal"] = "ideal"
+
+
+class RotorActuators(Strict):
+    """Four rotors: the mixer inverts (T, tau) to rotor thrusts, each saturated and lagged."""
+
+    kind: Literal["rotors"]
+    layout: Literal["x", "plus"] = "x"
+    arm_length: Positive = 0.17
+    yaw_moment_coefficient: Positive = 1.36e-7 / 5.57e-6
+    min_rotor_thrust: NonNegative = 0.0
+    max_rotor_thrust: Positive = 12.5
+    time_constant: NonNegative = 0.005
+
+    @model_validator(mode="after")
+    def _range(self) -> "RotorActuators":
+        if not self.max_rotor_thrust > self.min_rotor_thrust:
+            raise ValueError(f"max_rotor_thrust: must be > min_rotor_thrust (got {self.max_rotor_thrust} <= "
+                             f"{self.min_rotor_thrust})")
+        return self
+
+
+ActuatorConfig = Annotated[
+    Union[Annotated[IdealActuators, Tag("ideal")], Annotated[RotorActuators, Tag("rotors")]],
+    Discriminator(
+        _kind_tag("ideal"),
+        custom_error_type="kind",
+        custom_error_message="actuators.kind must be 'ideal' or 'rotors'",
+    ),
+]
+
+
+# --------------------------------------------------------------------------- disturbances
+Vector3 = Annotated[tuple[Finite, Finite, Finite], Field(strict=False)]
+
+
+class WindConfig(Strict):
+    """A constant inertial force on the drone from t = 0."""
+
+    force: Vector3 = (0.0, 0.0, 0.0)
+
+
+class GustConfig(Strict):
+    """First-order Gauss-Markov force per axis: std (N) and correlation time (s)."""
+
+    std: Annotated[tuple[NonNegative, NonNegative, NonNegative], Field(strict=False)]
+    time_constant: Positive
+
+
+class PushConfig(Strict):
+    """An impulse (N s, inertial) on the drone's CoM or on the pole's end at ``time`` s."""
+
+    time: NonNegative
+    target: Literal["drone", "pole"] = "drone"
+    impulse: Vector3
+
+
+class DisturbanceConfig(Strict):
+    wind: WindConfig = Field(default_factory=WindConfig)
+    gusts: GustConfig | None = None
+    pushes: list[PushConfig] = Field(default_factory=list)
+
+    @property
+    def active(self) -> bool:
+        """Any force or impulse at all."""
+        return any(self.wind.force) or self.gusts is not None or bool(self.pushes)
+
+
 # --------------------------------------------------------------------------- sweep
 class SweepConfig(Strict):
     """A grid over config key paths; values are lists or range strings (see poledrone.sweep)."""
 
     grid: dict[str, Union[list[Any], str]] = Field(default_factory=dict, strict=False)
     zip: bool = False
+
+
+def _steps(value: float, dt: float) -> int | None:
+    """``value / dt`` when it is a whole number (to 1e-6 relative), else None."""
+    n = value / dt
+    return int(round(n)) if abs(n - round(n)) <= 1e-6 * max(1.0, n) else None
+
+
+def whole_steps(value: float, dt: float) -> int:
+    """``value / dt`` of a validated duration (the config checked it is whole)."""
+    return int(round(value / dt))
 
 
 # --------------------------------------------------------------------------- top level
@@ -415,6 +508,8 @@ class ExperimentConfig(Strict):
     reference: ReferenceConfig = Field(default_factory=lambda: CircleReference(kind="circle"))
     noise: NoiseConfig = Field(default_factory=NoiseConfig)
     simulation: SimulationConfig = Field(default_factory=SimulationConfig)
+    actuators: ActuatorConfig = Field(default_factory=IdealActuators)
+    disturbances: DisturbanceConfig = Field(default_factory=DisturbanceConfig)
     sweep: SweepConfig | None = None
 
     @model_validator(mode="after")
@@ -442,7 +537,41 @@ class ExperimentConfig(Strict):
             if not lo <= init.get(name, 0.0) <= hi:
                 raise ValueError(f"simulation.initial_state.{name}: starts outside simulation.bounds.{name} "
                                  f"[{lo}, {hi}] (got {init.get(name, 0.0)})")
+        self._check_reality()
         return self
+
+    def _check_reality(self) -> None:
+        """Sample time, delay, rotors and disturbances against the plant and the step."""
+        sim, ctrl = self.simulation, self.controller
+        if ctrl.sample_time is not None:
+            if _steps(ctrl.sample_time, sim.dt) is None:
+                raise ValueError(f"controller.sample_time: must be a whole number of simulation.dt = {sim.dt} steps "
+                                 f"(got {ctrl.sample_time} = {ctrl.sample_time / sim.dt:.6g} dt)")
+            if ctrl.sample_time > sim.duration:
+                raise ValueError(f"controller.sample_time: must be <= simulation.duration (got {ctrl.sample_time})")
+        if _steps(ctrl.delay, sim.dt) is None:
+            raise ValueError(f"controller.delay: must be a whole number of simulation.dt = {sim.dt} steps "
+                             f"(got {ctrl.delay} = {ctrl.delay / sim.dt:.6g} dt)")
+        if ctrl.delay >= sim.duration:
+            raise ValueError(f"controller.delay: must be < simulation.duration (got {ctrl.delay})")
+        act = self.actuators
+        if isinstance(act, RotorActuators):
+            hover = self.plant.mass + self.plant.pole_mass
+            per_rotor = hover * self.plant.gravity / 4.0
+            if not act.min_rotor_thrust <= per_rotor <= act.max_rotor_thrust:
+                raise ValueError(f"actuators.max_rotor_thrust: the hover thrust per rotor {per_rotor:.4g} N "
+                                 f"(plant mass {hover:g} kg) must lie within [min_rotor_thrust, max_rotor_thrust] = "
+                                 f"[{act.min_rotor_thrust:g}, {act.max_rotor_thrust:g}] N")
+        for k, push in enumerate(self.disturbances.pushes):
+            key = f"disturbances.pushes.{k}"
+            if _steps(push.time, sim.dt) is None:
+                raise ValueError(f"{key}.time: must be a whole number of simulation.dt = {sim.dt} steps "
+                                 f"(got {push.time})")
+            if push.time >= sim.duration:
+                raise ValueError(f"{key}.time: must be < simulation.duration (got {push.time})")
+            if push.target == "pole" and self.plant.pole_mass == 0.0:
+                raise ValueError(f"{key}.target: 'pole' needs plant.pole_mass > 0 (a massless pole cannot take an "
+                                 "impulse)")
 
     @property
     def model_plant(self) -> PlantConfig:

@@ -13,8 +13,9 @@ the closed loop is the same (an LQR result does not depend on an input's sign).
 
 Rotational dynamics use Euler's equations ``J dw/dt = -w x J w + tau`` (the thesis's
 printed (3.8) has the gyroscopic signs flipped; see docs/model.md).  The pole rows are solved exactly from
-the rod constraint: a 2x2 linear system, no algebraic loop.  The pole's reaction
-on the drone is neglected, as in the thesis's 3D model.
+the rod constraint: a 2x2 linear system, no algebraic loop.  With ``pole_mass = 0`` (the
+default) the pole's reaction on the drone is neglected, as in the thesis's 3D model; with a
+mass the drone feels the pole (:mod:`poledrone.model.pole`).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .names import IDX, INPUT_NAMES, N_STATES, POLE_STATES, STATE_NAMES
+from .pole import pole_params, rhs_coupled
 
 
 @dataclass(frozen=True)
@@ -36,12 +38,21 @@ class PlantParams:
     inertia : (3,) kg m^2, Jx, Jy, Jz
     pole_length : m, joint to the pole's end
     gravity : m/s^2
+    pole_mass : kg, 0 = the thesis's massless pole (its reaction on the drone neglected)
+    pole_kind : 'point_mass' (all mass at the end) or 'uniform_rod'
     """
 
     mass: float
     inertia: tuple[float, float, float]
     pole_length: float
     gravity: float
+    pole_mass: float = 0.0
+    pole_kind: str = "point_mass"
+
+    @property
+    def total_mass(self) -> float:
+        """Drone and pole, kg."""
+        return self.mass + self.pole_mass
 
 
 def plant_vector(plant: PlantParams) -> np.ndarray:
@@ -49,67 +60,15 @@ def plant_vector(plant: PlantParams) -> np.ndarray:
 
     Returns
     -------
-    p : (6,) array — [m kg, Jx, Jy, Jz kg m^2, L m, g m/s^2]
+    p : (9,) array — [m kg, Jx, Jy, Jz kg m^2, L m, g m/s^2, m_p kg, l_c m, I_p kg m^2]
+        (:data:`poledrone.model.pole.PARAM_NAMES`)
     """
     jx, jy, jz = plant.inertia
-    return np.array([plant.mass, jx, jy, jz, plant.pole_length, plant.gravity])
+    l_c, i_p = pole_params(plant.pole_kind, plant.pole_mass, plant.pole_length)
+    return np.array([plant.mass, jx, jy, jz, plant.pole_length, plant.gravity, plant.pole_mass, l_c, i_p])
 
 
-def rhs(x, u, p, out):
-    """Write f(x, u) into ``out``; plain scalar code so numba can compile it too.
-
-    Parameters
-    ----------
-    x : (16,) array — state (real or complex: the complex step differentiates it)
-    u : (4,) array — thrust N (positive up), torques N m
-    p : (6,) array — see :func:`plant_vector`
-    out : (16,) array — receives dx/dt
-    """
-    m, jx, jy, jz, length, g = p[0], p[1], p[2], p[3], p[4], p[5]
-    phi, theta, psi = x[6], x[7], x[8]
-    wx, wy, wz = x[9], x[10], x[11]
-    a, va, b, vb = x[12], x[13], x[14], x[15]
-    thrust = u[0]
-    cphi, sphi = np.cos(phi), np.sin(phi)
-    cth, sth = np.cos(theta), np.sin(theta)
-    cpsi, spsi = np.cos(psi), np.sin(psi)
-
-    acc_x = thrust / m * (cphi * sth * cpsi + sphi * spsi)
-    acc_y = thrust / m * (cphi * sth * spsi - sphi * cpsi)
-    acc_z = thrust / m * (cphi * cth) - g
-    out[0] = x[1]
-    out[1] = acc_x
-    out[2] = x[3]
-    out[3] = acc_y
-    out[4] = x[5]
-    out[5] = acc_z
-    # RPY kinematics (thesis 3.7)
-    out[6] = wx + sth / cth * (wy * sphi + wz * cphi)
-    out[7] = wy * cphi - wz * sphi
-    out[8] = (wy * sphi + wz * cphi) / cth
-    # Euler's equations
-    out[9] = (u[1] + (jy - jz) * wy * wz) / jx
-    out[10] = (u[2] + (jz - jx) * wz * wx) / jy
-    out[11] = (u[3] + (jx - jy) * wx * wy) / jz
-    # Pole: point mass on a rod of length L, solved from the constraint (docs/model.md)
-    zeta2 = length * length - a * a - b * b
-    zeta = np.sqrt(zeta2)
-    dzeta = -(a * va + b * vb) / zeta
-    s2 = va * va + vb * vb + dzeta * dzeta
-    gz = acc_z + g
-    m11 = zeta2 + a * a
-    m12 = a * b
-    m22 = zeta2 + b * b
-    r1 = a * zeta * gz - acc_x * zeta2 - a * s2
-    r2 = b * zeta * gz - acc_y * zeta2 - b * s2
-    det = zeta2 * length * length  # = m11 m22 - m12^2, exactly, without the cancellation
-    out[12] = va
-    out[13] = (m22 * r1 - m12 * r2) / det
-    out[14] = vb
-    out[15] = (m11 * r2 - m12 * r1) / det
-
-
-def dynamics(x: np.ndarray, u: np.ndarray, plant: PlantParams) -> np.ndarray:
+def dynamics(x: np.ndarray, u: np.ndarray, plant: PlantParams, *, force=None) -> np.ndarray:
     """Nonlinear model dx/dt = f(x, u).
 
     Parameters
@@ -117,6 +76,7 @@ def dynamics(x: np.ndarray, u: np.ndarray, plant: PlantParams) -> np.ndarray:
     x : (16,) array — m, m/s, rad, rad/s (see module docstring)
     u : (4,) array — thrust N (positive up), torques N m
     plant : physical parameters
+    force : (3,) array or None — external inertial force on the drone (wind), N
 
     Returns
     -------
@@ -125,21 +85,22 @@ def dynamics(x: np.ndarray, u: np.ndarray, plant: PlantParams) -> np.ndarray:
     x = np.asarray(x)
     u = np.asarray(u)
     out = np.zeros(N_STATES, dtype=np.result_type(x, u, float))
-    rhs(x, u, plant_vector(plant), out)
+    f_ext = np.zeros(3) if force is None else np.asarray(force, float)
+    rhs_coupled(x, u, plant_vector(plant), f_ext, out)
     return out
 
 
 def hover(plant: PlantParams, *, position: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
-    """Hover equilibrium (thesis 3.4.2): any position, everything else zero, T* = m g.
+    """Hover equilibrium (thesis 3.4.2): any position, everything else zero, T* = (m + m_p) g.
 
     Returns
     -------
     x_eq : (16,) array
-    u_eq : (4,) array — [m g N, 0, 0, 0]
+    u_eq : (4,) array — [(m + m_p) g N, 0, 0, 0]
     """
     x_eq = np.zeros(N_STATES)
     x_eq[[IDX["x"], IDX["y"], IDX["z"]]] = position
-    u_eq = np.array([plant.mass * plant.gravity, 0.0, 0.0, 0.0])
+    u_eq = np.array([plant.total_mass * plant.gravity, 0.0, 0.0, 0.0])
     return x_eq, u_eq
 
 

@@ -3,7 +3,9 @@
 Whole run: peak angles, tilt, pole tilt, thrust and torque extremes, control energy,
 status and end time.  Evaluation window ``[simulation.window_start, end]``: position
 error; circle radius and phase lag; set-point final error, settling time, overshoot;
-observer estimation error.  A window that the run never reached gives NaN.
+observer estimation error.  With rotors: peak rotor thrust and the share of logged samples with
+a rotor command at a bound; with disturbances: the peak disturbance force.  A window that the
+run never reached gives NaN.
 """
 
 from __future__ import annotations
@@ -51,6 +53,9 @@ class Metrics:
     settling_time_s: float | None = None
     overshoot_pct: float | None = None
     observer_rms_error: dict[str, float] | None = None
+    max_rotor_thrust_N: float | None = None
+    saturation_fraction: float | None = None
+    max_disturbance_force_N: float | None = None
 
     def as_dict(self) -> dict:
         """Metrics as a mapping, absent (None) entries dropped."""
@@ -144,6 +149,14 @@ def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
             settling_time_s=settle,
             overshoot_pct=float(max(over)) if over else 0.0,
         )
+    if result.rotor_thrust is not None:
+        f_min, f_max = result.rotor_bounds
+        cmd = result.rotor_command
+        at_bound = np.any((cmd <= f_min) | (cmd >= f_max), axis=1)
+        fields["max_rotor_thrust_N"] = float(np.max(result.rotor_thrust)) if t.size else nan
+        fields["saturation_fraction"] = float(np.mean(at_bound)) if t.size else nan
+    if result.disturbed:
+        fields["max_disturbance_force_N"] = _peak(np.linalg.norm(result.disturbance_force, axis=1))
     if result.estimates is not None:
         fields["observer_rms_error"] = {
             name: (float(np.sqrt(np.mean((result.estimates[win, k] - x[win, IDX[name]]) ** 2)))

@@ -56,6 +56,22 @@ def _signals(result: SimResult) -> list[tuple[str, np.ndarray, str, str]]:
             out.append((name, result.estimates[:, k], units[k], f"observer estimate of {name[:-4]}"))
     for k, name in enumerate(result.filter_names):
         out.append((name, result.filter_states[:, k], "1", f"controller filter state {name}"))
+    rotors = result.rotor_thrust is not None
+    if result.sampled or result.delayed or rotors:
+        held = ", held between samples" if result.sampled else ""
+        out += [(f"cmd_{u}", result.command[:, i], INPUT_UNITS[i], f"controller command: {INPUT_LONG_NAMES[i]}{held}")
+                for i, u in enumerate(INPUT_NAMES)]
+    if result.delayed:
+        out += [(f"delayed_cmd_{u}", result.delayed_command[:, i], INPUT_UNITS[i],
+                 f"command after the latency: {INPUT_LONG_NAMES[i]}") for i, u in enumerate(INPUT_NAMES)]
+    if rotors:
+        out += [(f"rotor_thrust_{k + 1}", result.rotor_thrust[:, k], "N", f"thrust delivered by rotor {k + 1}")
+                for k in range(result.rotor_thrust.shape[1])]
+        out += [(f"rotor_command_{k + 1}", result.rotor_command[:, k], "N",
+                 f"thrust the mixer asks of rotor {k + 1}, before saturation") for k in range(result.rotor_command.shape[1])]
+    if result.disturbed:
+        out += [(f"wind_f{a}", result.disturbance_force[:, k], "N", f"disturbance force on the drone along {a} (wind + gusts)")
+                for k, a in enumerate("xyz")]
     return out
 
 

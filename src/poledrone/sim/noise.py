@@ -44,9 +44,14 @@ class NoiseSchedule:
         return out
 
 
-def noise_schedule(noise: NoiseConfig, *, duration: float, dt: float) -> NoiseSchedule:
-    """Draw every channel's held samples for a run of ``duration`` s."""
-    rng = np.random.default_rng(noise.seed)
+def noise_schedule(noise: NoiseConfig, *, duration: float, dt: float,
+                   rng: np.random.Generator | None = None) -> NoiseSchedule:
+    """Draw every channel's held samples for a run of ``duration`` s.
+
+    ``rng`` is the run's Generator (default: a new one from ``noise.seed``); the noise takes
+    its first draws, later users (gusts) continue from where it stopped.
+    """
+    rng = np.random.default_rng(noise.seed) if rng is None else rng
     names = [s for s in STATE_NAMES if s in noise.signals]
     ts = np.array([noise.signals[s].sample_time or dt for s in names], float)
     std = np.array([

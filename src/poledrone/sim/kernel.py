@@ -1,0 +1,344 @@
+"""The compiled closed loop: one function per block of the diagram, and the RK4 integrator.
+
+    reference -> sensors (+ noise) -> controller (continuous, or sampled and held)
+              -> latency (a buffer of past commands) -> actuators (ideal, or rotors:
+                 mixer, saturation, first-order lag) -> plant (+ disturbance force)
+
+Every function here is compiled by numba (``cache=True``, ``error_model="numpy"``: a blown-up
+state gives inf/nan and then the status ``DIVERGED``, never an exception).  Arguments travel in
+named tuples (:class:`Controller`, :class:`Actuators`, ...) whose fields are arrays stacked
+over a batch of runs; :func:`integrate` hands each member its own slice.  Indices come from
+:mod:`poledrone.sim.layout`.
+
+Timing.  Each logged step of ``dt`` is ``nsub`` RK4 substeps.  Measurement noise and the
+disturbance force are held over a step.  With a sample time the controller runs at step
+boundaries every ``sample_every`` steps (exact discrete filters, :mod:`poledrone.sim.loop`)
+and its command is held.  The latency buffer stores the command of every RK4 evaluation
+(``STAGES`` per substep); evaluation ``s`` applies the command of evaluation
+``s - delay_stages`` (du = 0, the hover feed-forward, before the first one arrives), so a
+delay of whole steps is exact: the delayed trace is the command trace shifted.
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numba
+import numpy as np
+
+from ..model.pole import impulse_jump, rhs_coupled
+from .layout import (
+    ACT_IDEAL, COMPLETED, DIVERGED, IMPULSE_ROWS, N_OBS, N_PLANT, N_ROTORS, N_SIG, N_U, OBS_INPUTS,
+    OUT_OF_BOUNDS, P_A, P_B, POLE_DROPPED, PUSH_J, PUSH_STEP, PUSH_TO_POLE, REF_ROWS, SIG_CMD,
+    SIG_DELAYED, SIG_FORCE, SIG_ROTOR, SIG_ROTOR_CMD, SIG_U, STAGES,
+)
+
+JIT = dict(cache=True, error_model="numpy")
+STAGE = dict(JIT, inline="always")  # the blocks of one evaluation: inlined into it, no call overhead
+plant_rhs = numba.njit(**JIT)(rhs_coupled)      # the model's plain scalar code, compiled here
+_impulse_jump = numba.njit(**JIT)(impulse_jump)
+
+Controller = namedtuple("Controller", "ustar A B C D observer_feedback")
+"""ustar (4,) hover feed-forward; A (n_c, n_c), B (n_c, 16): dc/dt = A c + B e (continuous) or
+c+ = A c + B e (sampled); C (4, n_c), D (4, 16): du = C c + D e; observer_feedback: bool."""
+Observer = namedtuple("Observer", "A B")
+"""A (4, 4), B (4, 4): dxh/dt = A xh + B [roll, pitch, a, b]_measured (or the sampled map)."""
+Actuators = namedtuple("Actuators", "mix unmix f_min f_max tau")
+"""mix (4, 4) rotor thrusts -> (T, tau); unmix its inverse; bounds N; tau lag time constant, s."""
+Disturbances = namedtuple("Disturbances", "force pushes")
+"""force (rows, 3) N, row min(step, rows - 1) held over a step; pushes (n, 5) layout.PUSH_*."""
+Noise = namedtuple("Noise", "values channels sample_times")
+"""values (S, K) held samples; channels (K,) state indices; sample_times (K,) s."""
+Limits = namedtuple("Limits", "pole_lim2 lo hi")
+"""pole_lim2 m^2 (a^2 + b^2 at which the pole has dropped); lo, hi (16,) state bounds."""
+Schedule = namedtuple("Schedule", "nsub nsteps sample_every delay_stages n_ctrl n_obs n_lag actuator")
+"""Integers shared by a batch: substeps per dt, logged steps, steps per controller sample (0:
+continuous), latency in RK4 evaluations, controller / observer / rotor-lag state counts,
+actuator kind (layout.ACT_*)."""
+Work = namedtuple("Work", "y e cmd delayed u v f_cmd f yo c_next xh_next noise held sig buf jump")
+"""Scratch arrays of one member (see :func:`work`)."""
+
+
+@numba.njit(**JIT)
+def work(n_ctrl, delay_stages):
+    """Scratch arrays for one run (allocated once per member, reused by every evaluation)."""
+    return Work(np.zeros(N_PLANT), np.zeros(N_PLANT), np.zeros(N_U), np.zeros(N_U), np.zeros(N_U),
+                np.zeros(N_U), np.zeros(N_ROTORS), np.zeros(N_ROTORS), np.zeros(N_OBS), np.zeros(n_ctrl),
+                np.zeros(N_OBS), np.zeros(N_PLANT), np.zeros(N_U), np.zeros(N_SIG),
+                np.zeros((max(delay_stages, 1), N_U)), np.zeros(5))
+
+
+# --------------------------------------------------------------------------- sensors
+@numba.njit(**STAGE)
+def noise_at(t, nz: Noise, out):
+    """Held measurement noise on all 16 states at time t (s)."""
+    for i in range(N_PLANT):
+        out[i] = 0.0
+    for k in range(nz.channels.shape[0]):
+        j = int(t / nz.sample_times[k] + 1e-9)
+        if j >= nz.values.shape[0]:
+            j = nz.values.shape[0] - 1
+        out[nz.channels[k]] = nz.values[j, k]
+
+
+@numba.njit(**STAGE)
+def sense(X, noise, y):
+    """Measured plant state y = x + noise."""
+    for i in range(N_PLANT):
+        y[i] = X[i] + noise[i]
+
+
+# --------------------------------------------------------------------------- controller
+@numba.njit(**STAGE)
+def error(X, y, ref, ctl: Controller, n_ctrl, e):
+    """The controller's input: the true state (or measured drone states and estimated pole states)
+    minus the position reference."""
+    for i in range(N_PLANT):
+        e[i] = X[i]
+    if ctl.observer_feedback:
+        for i in range(P_A):
+            e[i] = y[i]
+        for k in range(N_OBS):
+            e[P_A + k] = X[N_PLANT + n_ctrl + k]
+    for k in range(3):
+        e[REF_ROWS[k]] -= ref[k]
+
+
+@numba.njit(**STAGE)
+def control_output(X, e, ctl: Controller, n_ctrl, du):
+    """du = C c + D e."""
+    for r in range(N_U):
+        acc = 0.0
+        for j in range(n_ctrl):
+            acc += ctl.C[r, j] * X[N_PLANT + j]
+        for j in range(N_PLANT):
+            acc += ctl.D[r, j] * e[j]
+        du[r] = acc
+
+
+@numba.njit(**STAGE)
+def control_map(X, e, ctl: Controller, n_ctrl, out):
+    """A c + B e: the filters' derivative (continuous) or their next sample (sampled)."""
+    for i in range(n_ctrl):
+        acc = 0.0
+        for j in range(n_ctrl):
+            acc += ctl.A[i, j] * X[N_PLANT + j]
+        for j in range(N_PLANT):
+            acc += ctl.B[i, j] * e[j]
+        out[i] = acc
+
+
+@numba.njit(**STAGE)
+def observer_map(X, y, obs: Observer, at, yo, out):
+    """A xh + B [roll, pitch, a, b]_measured: the estimates' derivative or next sample."""
+    for k in range(N_OBS):
+        yo[k] = y[OBS_INPUTS[k]]
+    for i in range(N_OBS):
+        acc = 0.0
+        for j in range(N_OBS):
+            acc += obs.A[i, j] * X[at + j] + obs.B[i, j] * yo[j]
+        out[i] = acc
+
+
+@numba.njit(**JIT)
+def sample_controller(X, ref, ctl: Controller, obs: Observer, sz: Schedule, w: Work, update):
+    """A sample instant of the digital controller: new held command; with ``update`` the filter
+    and observer states step to their next sample (written into X)."""
+    sense(X, w.noise, w.y)
+    error(X, w.y, ref, ctl, sz.n_ctrl, w.e)
+    control_output(X, w.e, ctl, sz.n_ctrl, w.held)
+    if not update:
+        return
+    control_map(X, w.e, ctl, sz.n_ctrl, w.c_next)
+    at = N_PLANT + sz.n_ctrl
+    if sz.n_obs:
+        observer_map(X, w.y, obs, at, w.yo, w.xh_next)
+    for i in range(sz.n_ctrl):
+        X[N_PLANT + i] = w.c_next[i]
+    for i in range(sz.n_obs):
+        X[at + i] = w.xh_next[i]
+
+
+# --------------------------------------------------------------------------- latency
+@numba.njit(**STAGE)
+def delay(cmd, buf, stage, n, out):
+    """The command of RK4 evaluation ``stage - n`` (zero before the first one), then store this one."""
+    if n == 0:
+        for r in range(N_U):
+            out[r] = cmd[r]
+        return
+    slot = stage % n
+    for r in range(N_U):
+        out[r] = buf[slot, r] if stage >= n else 0.0
+        buf[slot, r] = cmd[r]
+
+
+# --------------------------------------------------------------------------- actuators
+@numba.njit(**STAGE)
+def actuate(X, du, ustar, act: Actuators, sz: Schedule, w: Work, out):
+    """Thrust and torques the plant receives (w.u); rotors: mixer, saturation, lag (derivative in out)."""
+    if sz.actuator == ACT_IDEAL:
+        for r in range(N_U):
+            w.u[r] = ustar[r] + du[r]
+        return
+    for r in range(N_U):
+        w.v[r] = ustar[r] + du[r]
+    lag_at = X.shape[0] - sz.n_lag
+    for i in range(N_ROTORS):
+        acc = 0.0
+        for r in range(N_U):
+            acc += act.unmix[i, r] * w.v[r]
+        w.f_cmd[i] = acc
+        sat = min(max(acc, act.f_min), act.f_max)
+        if sz.n_lag:
+            out[lag_at + i] = (sat - X[lag_at + i]) / act.tau
+            w.f[i] = X[lag_at + i]
+        else:
+            w.f[i] = sat
+    for r in range(N_U):
+        acc = 0.0
+        for i in range(N_ROTORS):
+            acc += act.mix[r, i] * w.f[i]
+        w.u[r] = acc
+
+
+# --------------------------------------------------------------------------- one evaluation
+@numba.njit(**JIT)
+def derivative(X, ref, force, stage, p, ctl: Controller, obs: Observer, act: Actuators, sz: Schedule,
+               w: Work, out):
+    """dX/dt of the closed loop at RK4 evaluation ``stage``; the signals land in ``w.sig``.
+
+    ``w.noise`` holds the measurement noise and, with a sample time, ``w.held`` the command.
+    """
+    sampled = sz.sample_every > 0
+    if sampled:
+        for r in range(N_U):
+            w.cmd[r] = w.held[r]
+    else:
+        sense(X, w.noise, w.y)
+        error(X, w.y, ref, ctl, sz.n_ctrl, w.e)
+        control_output(X, w.e, ctl, sz.n_ctrl, w.cmd)
+    delay(w.cmd, w.buf, stage, sz.delay_stages, w.delayed)
+    actuate(X, w.delayed, ctl.ustar, act, sz, w, out)
+    plant_rhs(X, w.u, p, force, out)
+    at = N_PLANT + sz.n_ctrl
+    if sampled:
+        for i in range(sz.n_ctrl + sz.n_obs):
+            out[N_PLANT + i] = 0.0
+    else:
+        control_map(X, w.e, ctl, sz.n_ctrl, out[N_PLANT:])
+        if sz.n_obs:
+            observer_map(X, w.y, obs, at, w.yo, out[at:])
+    for r in range(N_U):
+        w.sig[SIG_CMD + r] = w.cmd[r]
+        w.sig[SIG_DELAYED + r] = w.delayed[r]
+        w.sig[SIG_U + r] = w.u[r]
+    if sz.actuator != ACT_IDEAL:
+        for i in range(N_ROTORS):
+            w.sig[SIG_ROTOR + i] = w.f[i]
+            w.sig[SIG_ROTOR_CMD + i] = w.f_cmd[i]
+    for k in range(3):
+        w.sig[SIG_FORCE + k] = force[k]
+
+
+# --------------------------------------------------------------------------- disturbances
+@numba.njit(**JIT)
+def apply_pushes(X, step, pushes, p, jump):
+    """Velocity jumps of the impulses due at the boundary of ``step``."""
+    for k in range(pushes.shape[0]):
+        if int(pushes[k, PUSH_STEP]) == step:
+            _impulse_jump(X, p, pushes[k, PUSH_J:PUSH_J + 3], pushes[k, PUSH_TO_POLE] != 0.0, jump)
+            for i in range(5):
+                X[IMPULSE_ROWS[i]] += jump[i]
+
+
+# --------------------------------------------------------------------------- integration
+@numba.njit(**JIT)
+def _member(X, ref, dt, p, ctl, obs, act, dist, nz, lim, sz, states, signals):
+    """Integrate one run; returns (status, number of logged rows)."""
+    w = work(sz.n_ctrl, sz.delay_stages)
+    nt = X.shape[0]
+    nsub = sz.nsub
+    h = dt / nsub
+    k1 = np.empty(nt); k2 = np.empty(nt); k3 = np.empty(nt); k4 = np.empty(nt); tmp = np.empty(nt)
+    rows = dist.force.shape[0]
+    apply_pushes(X, 0, dist.pushes, p, w.jump)
+    states[0] = X
+    status = COMPLETED
+    n_valid = sz.nsteps + 1
+    for step in range(sz.nsteps):
+        force = dist.force[min(step, rows - 1)]
+        if sz.sample_every > 0 and step % sz.sample_every == 0:
+            noise_at(step * dt, nz, w.noise)
+            sample_controller(X, ref[2 * step * nsub], ctl, obs, sz, w, True)
+        for sub in range(nsub):
+            g = step * nsub + sub
+            noise_at(g * h, nz, w.noise)
+            s = STAGES * g
+            derivative(X, ref[2 * g], force, s, p, ctl, obs, act, sz, w, k1)
+            if sub == 0:
+                signals[step] = w.sig
+            for i in range(nt):
+                tmp[i] = X[i] + 0.5 * h * k1[i]
+            derivative(tmp, ref[2 * g + 1], force, s + 1, p, ctl, obs, act, sz, w, k2)
+            for i in range(nt):
+                tmp[i] = X[i] + 0.5 * h * k2[i]
+            derivative(tmp, ref[2 * g + 1], force, s + 2, p, ctl, obs, act, sz, w, k3)
+            for i in range(nt):
+                tmp[i] = X[i] + h * k3[i]
+            derivative(tmp, ref[2 * g + 2], force, s + 3, p, ctl, obs, act, sz, w, k4)
+            for i in range(nt):
+                X[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        finite = True
+        for i in range(nt):
+            if not np.isfinite(X[i]):
+                finite = False
+        if not finite:
+            return DIVERGED, step + 1
+        apply_pushes(X, step + 1, dist.pushes, p, w.jump)
+        states[step + 1] = X
+        if X[P_A] * X[P_A] + X[P_B] * X[P_B] >= lim.pole_lim2:
+            status, n_valid = POLE_DROPPED, step + 2
+            break
+        out = False
+        for i in range(N_PLANT):
+            if X[i] < lim.lo[i] or X[i] > lim.hi[i]:
+                out = True
+        if out:
+            status, n_valid = OUT_OF_BOUNDS, step + 2
+            break
+    # the signals of the last logged row: one more evaluation, nothing integrated
+    last = n_valid - 1
+    g = last * nsub
+    noise_at(g * h, nz, w.noise)
+    if sz.sample_every > 0 and last % sz.sample_every == 0:
+        sample_controller(X, ref[2 * g], ctl, obs, sz, w, False)
+    derivative(X, ref[2 * g], dist.force[min(last, rows - 1)], STAGES * g, p, ctl, obs, act, sz, w, k1)
+    signals[last] = w.sig
+    return status, n_valid
+
+
+@numba.njit(**JIT)
+def integrate(X0, ref, dt, P, C: Controller, O: Observer, A: Actuators, D: Disturbances, N: Noise,
+              L: Limits, sz: Schedule, states, signals, status, n_valid):
+    """RK4 over a batch: member b gets row b of every stacked array.
+
+    Parameters
+    ----------
+    X0 : (nb, n_tot) initial states; ref : (2 nsteps nsub + 1, 3) reference at every half substep, m
+    dt : logged step, s; P : (nb, 9) plant parameters
+    C, O, A, D, N, L : named tuples of stacked arrays (see their docstrings); sz : :class:`Schedule`
+    states : (nb, nsteps + 1, n_tot), signals : (nb, nsteps + 1, N_SIG) — filled up to n_valid[b]
+    status, n_valid : (nb,) int — layout status code, logged rows
+    """
+    for b in range(X0.shape[0]):
+        ctl = Controller(C.ustar[b], C.A[b], C.B[b], C.C[b], C.D[b], C.observer_feedback[b])
+        obs = Observer(O.A[b], O.B[b])
+        act = Actuators(A.mix[b], A.unmix[b], A.f_min[b], A.f_max[b], A.tau[b])
+        dist = Disturbances(D.force[b], D.pushes[b])
+        nz = Noise(N.values[b], N.channels, N.sample_times)
+        lim = Limits(L.pole_lim2[b], L.lo[b], L.hi[b])
+        code, rows = _member(X0[b].copy(), ref, dt, P[b], ctl, obs, act, dist, nz, lim, sz, states[b],
+                             signals[b])
+        status[b] = code
+        n_valid[b] = rows

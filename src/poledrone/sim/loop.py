@@ -1,0 +1,250 @@
+"""Assemble the closed loop of one run for the compiled kernel, and check RK4 can integrate it.
+
+The loop (docs/model.md): an error system on the positions, ``e = y - x_ref`` (y the measured
+state, velocity references zero), the controller ``dc/dt = Ac c + Bc e``, ``du = Cc c + Dc e``
+(state filters driven by e, input filters by du), ``u = u* + du`` with the design plant's
+hover thrust, and the nonlinear model of the flown plant.  With an observer,
+``dxh/dt = A_p xh + B_p [roll, pitch] + H (C_p xh - [a, b])`` always runs on the measurements.
+``controller.feedback: state`` gives the controller the true state (the thesis's set-up);
+``observer`` the measured drone states and the observer's a, va, b, vb.
+
+With ``controller.sample_time`` Ts, the controller and the observer are discretized exactly
+for an input held over the sample (matrix exponential): ``c+ = Ad c + Bd e``.  With
+``controller.delay``, the actuators get the command of ``delay`` s before.  With rotors,
+``u`` goes through the mixer, each rotor saturates and lags (the lag states are integrated).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import expm
+
+from ..config.schema import ExperimentConfig, RotorActuators, whole_steps
+from ..control.design import Design
+from ..model.names import IDX, N_STATES
+from ..model.plant import hover, plant_vector
+from . import kernel
+from .actuators import mixer
+from .disturbances import force_schedule, push_table
+from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_ROTORS, POLE_DROPPED, STAGES
+from .noise import NoiseSchedule, noise_schedule
+
+STABILITY_LIMIT = 2.5  # |lambda| h kept below this (RK4's region reaches 2.6 in every left-half direction)
+MAX_SUBSTEPS = 1000     # a loop stiffer than this per dt is refused, not integrated
+
+
+class SimulationError(Exception):
+    """A valid config whose closed loop cannot be integrated (exit code 1)."""
+
+
+@dataclass(frozen=True)
+class LoopMatrices:
+    """Everything the compiled loop needs for one run (flown plant, controller, observer, actuators).
+
+    Attributes
+    ----------
+    x0 : (n_tot,) initial [x; c; xh; rotor thrusts]
+    p : (9,) flown plant (:func:`poledrone.model.plant.plant_vector`)
+    ustar : (4,) hover feed-forward of the design plant
+    Ac, Bc, Cc, Dc : controller from e (16,) to du (4,); with a sample time Ac, Bc are the
+        discrete maps c+ = Ac c + Bc e
+    Ao, Bo : (4, 4) observer, ``A_p + H C_p`` and ``[B_p, -H]`` (discrete maps with a sample time);
+        zeros without an observer
+    sample_every : controller sample time in steps of dt (0: continuous)
+    delay_steps : latency in steps of dt
+    actuator : layout.ACT_IDEAL or ACT_ROTORS; mix, unmix (4, 4); f_min, f_max N; tau s; n_lag 0 or 4
+    force : (rows, 3) N disturbance force (:func:`poledrone.sim.disturbances.force_schedule`)
+    pushes : (n, 5) impulse table
+    """
+
+    x0: np.ndarray
+    p: np.ndarray
+    ustar: np.ndarray
+    Ac: np.ndarray
+    Bc: np.ndarray
+    Cc: np.ndarray
+    Dc: np.ndarray
+    Ao: np.ndarray
+    Bo: np.ndarray
+    use_obs: bool
+    n_obs: int
+    pole_lim2: float          # m^2
+    noise: NoiseSchedule
+    lo: np.ndarray            # (16,)
+    hi: np.ndarray            # (16,)
+    sample_every: int = 0
+    delay_steps: int = 0
+    actuator: int = ACT_IDEAL
+    mix: np.ndarray = field(default_factory=lambda: np.eye(4))
+    unmix: np.ndarray = field(default_factory=lambda: np.eye(4))
+    f_min: float = -np.inf
+    f_max: float = np.inf
+    tau: float = 0.0
+    n_lag: int = 0
+    force: np.ndarray = field(default_factory=lambda: np.zeros((1, 3)))
+    pushes: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
+
+    @property
+    def n_ctrl(self) -> int:
+        return self.Ac.shape[0]
+
+
+def zoh(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretization of dx/dt = A x + B u with u held over T s: (Ad, Bd)."""
+    n, m = B.shape
+    if n == 0:
+        return A.copy(), B.copy()
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = expm(M * T)
+    return E[:n, :n], E[:n, n:]
+
+
+def loop_matrices(config: ExperimentConfig, design: Design) -> LoopMatrices:
+    """Assemble the closed loop of ``config`` around ``design``."""
+    sim, ctrl = config.simulation, config.controller
+    Ac, Bc, Cc, Dc = design.controller_ss()
+    nc = Ac.shape[0]
+    obs = design.observer
+    n_obs = N_OBS if obs is not None else 0
+    Ao = np.zeros((N_OBS, N_OBS))
+    Bo = np.zeros((N_OBS, N_OBS))
+    if obs is not None:
+        Ao = obs.A_p + obs.H @ obs.C_p
+        Bo = np.hstack([obs.B_p, -obs.H])
+    sample_every = 0
+    if ctrl.sample_time is not None:
+        sample_every = whole_steps(ctrl.sample_time, sim.dt)
+        Ts = sample_every * sim.dt
+        Ac, Bc = zoh(Ac, Bc, Ts)
+        Ao, Bo = zoh(Ao, Bo, Ts)
+    plant = config.plant.params()
+    x_plant, _ = hover(plant)
+    for name, value in sim.initial_state.items():
+        x_plant[IDX[name]] = value
+    xh0 = np.zeros(n_obs)
+    if obs is not None:
+        for k, name in enumerate(("a", "va", "b", "vb")):
+            xh0[k] = config.observer.initial_estimate.get(name, 0.0)
+    _, ustar = hover(config.model_plant.params())
+    lo = np.full(N_STATES, -np.inf)
+    hi = np.full(N_STATES, np.inf)
+    for name, (a, b) in sim.bounds.items():
+        lo[IDX[name]], hi[IDX[name]] = a, b
+    rotors = {}
+    f0 = np.zeros(0)
+    act = config.actuators
+    if isinstance(act, RotorActuators):
+        mix = mixer(act.layout, arm_length=act.arm_length, yaw_moment_coefficient=act.yaw_moment_coefficient)
+        unmix = np.linalg.inv(mix)
+        n_lag = N_ROTORS if act.time_constant > 0 else 0
+        f0 = np.clip(unmix @ ustar, act.min_rotor_thrust, act.max_rotor_thrust)[:n_lag]
+        rotors = dict(actuator=ACT_ROTORS, mix=mix, unmix=unmix, f_min=act.min_rotor_thrust,
+                      f_max=act.max_rotor_thrust, tau=act.time_constant, n_lag=n_lag)
+    rng = np.random.default_rng(config.noise.seed)
+    noise = noise_schedule(config.noise, duration=sim.duration, dt=sim.dt, rng=rng)
+    L = config.plant.pole_length
+    return LoopMatrices(
+        x0=np.concatenate([x_plant, np.zeros(nc), xh0, f0]), p=plant_vector(plant), ustar=ustar,
+        Ac=Ac, Bc=Bc, Cc=Cc, Dc=Dc, Ao=Ao, Bo=Bo,
+        use_obs=ctrl.feedback == "observer", n_obs=n_obs,
+        pole_lim2=(L * math.sin(math.radians(sim.pole_limit_deg))) ** 2,
+        noise=noise, lo=lo, hi=hi, sample_every=sample_every, delay_steps=whole_steps(ctrl.delay, sim.dt),
+        force=force_schedule(config.disturbances, n_steps=sim.n_steps, dt=sim.dt, rng=rng),
+        pushes=push_table(config.disturbances, dt=sim.dt), **rotors,
+    )
+
+
+def schedule(m: LoopMatrices, *, nsub: int, nsteps: int) -> kernel.Schedule:
+    """The batch-wide integers of the kernel for this loop."""
+    return kernel.Schedule(nsub=nsub, nsteps=nsteps, sample_every=m.sample_every,
+                           delay_stages=m.delay_steps * nsub * STAGES, n_ctrl=m.n_ctrl, n_obs=m.n_obs,
+                           n_lag=m.n_lag, actuator=m.actuator)
+
+
+def stacked(mats: list[LoopMatrices]) -> dict:
+    """The kernel's named tuples with each array stacked over the runs (leading axis: member)."""
+    st = lambda name, dtype=float: np.ascontiguousarray(np.stack([getattr(m, name) for m in mats]), dtype=dtype)
+    m0 = mats[0]
+    return dict(
+        X0=st("x0"), P=st("p"),
+        C=kernel.Controller(ustar=st("ustar"), A=st("Ac"), B=st("Bc"), C=st("Cc"), D=st("Dc"),
+                            observer_feedback=st("use_obs", bool)),
+        O=kernel.Observer(A=st("Ao"), B=st("Bo")),
+        A=kernel.Actuators(mix=st("mix"), unmix=st("unmix"), f_min=st("f_min"), f_max=st("f_max"), tau=st("tau")),
+        D=kernel.Disturbances(force=st("force"), pushes=st("pushes")),
+        N=kernel.Noise(values=np.ascontiguousarray(np.stack([m.noise.values for m in mats])),
+                       channels=m0.noise.channels, sample_times=np.ascontiguousarray(m0.noise.sample_times, float)),
+        L=kernel.Limits(pole_lim2=st("pole_lim2"), lo=st("lo"), hi=st("hi")),
+    )
+
+
+def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, noise16: np.ndarray,
+                           force: np.ndarray | None = None) -> np.ndarray:
+    """dX/dt of the closed loop at one instant (for reference solvers and linearization).
+
+    With a sample time the command is the held du = 0 and the controller's states do not move
+    (the continuous part: plant and rotor lag); with a delay the actuators get du = 0 (the
+    command in flight, frozen): the instantaneous dynamics RK4 integrates.
+
+    Parameters
+    ----------
+    X : (n_tot,) — [x (16); controller states; observer estimates; rotor thrusts]
+    ref : (3,) — position reference, m
+    noise16 : (16,) — measurement noise on each state
+    force : (3,) — disturbance force, N (default: the loop's force at t = 0)
+    """
+    sz = schedule(m, nsub=1, nsteps=0)
+    w = kernel.work(sz.n_ctrl, sz.delay_stages)
+    w.noise[:] = noise16
+    out = np.zeros(X.size)
+    f = m.force[0] if force is None else np.asarray(force, float)
+    c = np.ascontiguousarray
+    ctl = kernel.Controller(ustar=m.ustar, A=c(m.Ac), B=c(m.Bc), C=c(m.Cc), D=c(m.Dc),
+                            observer_feedback=np.bool_(m.use_obs))
+    act = kernel.Actuators(mix=m.mix, unmix=m.unmix, f_min=float(m.f_min), f_max=float(m.f_max), tau=float(m.tau))
+    kernel.derivative(c(X, dtype=float), np.asarray(ref, float), c(f, dtype=float), 0, m.p, ctl,
+                      kernel.Observer(A=c(m.Ao), B=c(m.Bo)), act, sz, w, out)
+    return out
+
+
+def fastest_mode(m: LoopMatrices) -> float:
+    """|lambda|max of the loop RK4 integrates, linearized (central differences) at the initial state.
+
+    Returns inf when the linearization is not finite (the caller refuses such a loop).
+    """
+    X0 = m.x0.copy()
+    n = X0.size
+    J = np.empty((n, n))
+    z3, z16 = np.zeros(3), np.zeros(16)
+    for k in range(n):
+        dx = 1e-6 * max(1.0, abs(X0[k]))
+        xp, xm = X0.copy(), X0.copy()
+        xp[k] += dx
+        xm[k] -= dx
+        J[:, k] = (closed_loop_derivative(m, xp, ref=z3, noise16=z16)
+                   - closed_loop_derivative(m, xm, ref=z3, noise16=z16)) / (2 * dx)
+    if not np.all(np.isfinite(J)):
+        return float("inf")
+    lam = np.linalg.eigvals(J)
+    return float(np.max(np.abs(lam))) if np.all(np.isfinite(lam)) else float("inf")
+
+
+def substeps_for(lam_max: float, dt: float) -> int:
+    """Smallest number of RK4 substeps per dt with |lambda| h <= STABILITY_LIMIT.
+
+    Raises
+    ------
+    SimulationError : the fastest mode is not finite (stability cannot be established)
+    """
+    if not math.isfinite(lam_max):
+        raise SimulationError("the closed loop's linearization at the initial state is not finite: "
+                              "RK4's stability cannot be established, so the run is refused")
+    return max(1, math.ceil(lam_max * dt / STABILITY_LIMIT))
+
+
+__all__ = ["LoopMatrices", "MAX_SUBSTEPS", "POLE_DROPPED", "STABILITY_LIMIT", "SimulationError",
+           "closed_loop_derivative", "fastest_mode", "loop_matrices", "schedule", "stacked", "substeps_for", "zoh"]

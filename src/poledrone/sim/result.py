@@ -1,0 +1,124 @@
+"""One run's traces as a frozen result, built from the kernel's state and signal logs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config.schema import ExperimentConfig
+from ..control.design import Design
+from ..model.names import N_STATES, STATE_NAMES
+from .layout import (
+    ACT_ROTORS, COMPLETED, DIVERGED, N_FORCE, N_ROTORS, N_U, POLE_DROPPED, SIG_CMD, SIG_DELAYED, SIG_FORCE,
+    SIG_ROTOR, SIG_ROTOR_CMD, SIG_U, STATUS,
+)
+from .loop import STABILITY_LIMIT, LoopMatrices
+from .references import reference_positions
+
+ESTIMATE_NAMES = ("a_hat", "va_hat", "b_hat", "vb_hat")
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """One run's traces, time first.
+
+    Attributes
+    ----------
+    time : (N,) s
+    states : (N, 16) — m, m/s, rad, rad/s (names ``state_names``)
+    inputs : (N, 4) — thrust N (positive up), torques N m, as the plant receives them
+    du : (N, 4) — ``inputs`` minus the hover feed-forward
+    reference : (N, 3) — x_ref, y_ref, z_ref, m
+    measurements : (N, 16) — measured state (true + noise)
+    estimates : (N, 4) or None — a_hat, va_hat, b_hat, vb_hat (m, m/s)
+    filter_states : (N, n_c) — controller states, names ``filter_names``
+    command : (N, 4) — the controller's command u* + du (held between samples with a sample time)
+    delayed_command : (N, 4) — the command after the latency, what reaches the actuators
+    rotor_thrust : (N, 4) or None — rotor thrusts delivered, N (rotors only)
+    rotor_command : (N, 4) or None — rotor thrusts the mixer asks for, before saturation, N
+    rotor_bounds : (f_min, f_max) N or None
+    disturbance_force : (N, 3) — wind and gusts on the drone, N (inertial)
+    status : 'completed' | 'pole_dropped' | 'diverged' | 'out_of_bounds'
+    end_time : s, the instant the run stopped
+    message : why it stopped, and how it was integrated
+    substeps : RK4 substeps per dt; step : RK4 step, s
+    fastest_mode : |lambda| max of the linearized closed loop, rad/s
+    sampled, delayed, disturbed : which reality effects were on (what the run file records)
+    """
+
+    time: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    du: np.ndarray
+    reference: np.ndarray
+    measurements: np.ndarray
+    estimates: np.ndarray | None
+    filter_states: np.ndarray
+    filter_names: tuple[str, ...]
+    status: str
+    end_time: float
+    message: str
+    substeps: int
+    step: float
+    fastest_mode: float
+    noisy_channels: tuple[str, ...] = ()
+    wall_time: float = 0.0
+    state_names: tuple[str, ...] = field(default=STATE_NAMES)
+    command: np.ndarray | None = None
+    delayed_command: np.ndarray | None = None
+    rotor_thrust: np.ndarray | None = None
+    rotor_command: np.ndarray | None = None
+    rotor_bounds: tuple[float, float] | None = None
+    disturbance_force: np.ndarray | None = None
+    sampled: bool = False
+    delayed: bool = False
+    disturbed: bool = False
+
+
+def build_result(config: ExperimentConfig, design: Design, m: LoopMatrices, X: np.ndarray, S: np.ndarray, code: int,
+                 lam: float, nsub: int, h: float, wall: float, *, unstable_step: bool) -> SimResult:
+    """A :class:`SimResult` from the logged rows X (n, n_tot) and signals S (n, N_SIG)."""
+    sim = config.simulation
+    n = X.shape[0]
+    t = np.arange(n) * sim.dt
+    nc = m.n_ctrl
+    x, c = X[:, :N_STATES], X[:, N_STATES:N_STATES + nc]
+    xh = X[:, N_STATES + nc:N_STATES + nc + m.n_obs] if m.n_obs else None
+    r = reference_positions(config.reference, t)
+    y = x + m.noise.at(t)
+    inputs = S[:, SIG_U:SIG_U + N_U]
+    # the non-finite state is not logged: the blow-up happened one step after the last sample
+    end = n * sim.dt if code == DIVERGED else (float(t[-1]) if n else 0.0)
+    if code != COMPLETED and unstable_step:
+        code = DIVERGED  # the step was unstable for this loop: whatever tripped, the integrator diverged
+    notes = []
+    if code == COMPLETED:
+        notes.append(f"completed {sim.duration:g} s")
+    elif code == POLE_DROPPED:
+        notes.append(f"pole dropped past {sim.pole_limit_deg:g} deg at t = {end:.3f} s")
+    elif code == DIVERGED and unstable_step:
+        notes.append(f"the RK4 step {h:.3g} s is unstable for the fastest closed-loop mode "
+                     f"(|lambda| h = {lam * h:.3g} > {STABILITY_LIMIT}): the integrator diverged at t = {end:.3f} s; "
+                     "this is not a physical failure")
+    elif code == DIVERGED:
+        notes.append(f"a state became non-finite at t = {end:.3f} s (RK4 step {h:.3g} s was stable for the linearized loop)")
+    else:
+        bad = [s for i, s in enumerate(STATE_NAMES) if x[-1, i] < m.lo[i] or x[-1, i] > m.hi[i]]
+        notes.append(f"left simulation.bounds ({', '.join(bad)}) at t = {end:.3f} s")
+    if nsub > 1 and not unstable_step:
+        notes.append(f"dt = {sim.dt:g} s is unstable for the fastest closed-loop mode (|lambda| = {lam:.4g} rad/s): "
+                     f"integrated with {nsub} RK4 substeps of {h:.3g} s")
+    rotors = m.actuator == ACT_ROTORS
+    noisy = tuple(STATE_NAMES[i] for i in m.noise.channels)
+    return SimResult(
+        time=t, states=x, inputs=inputs, du=inputs - m.ustar, reference=r, measurements=y, estimates=xh,
+        filter_states=c, filter_names=design.controller_states, status=STATUS[code], end_time=end,
+        message="; ".join(notes), substeps=nsub, step=h, fastest_mode=lam, noisy_channels=noisy, wall_time=wall,
+        command=S[:, SIG_CMD:SIG_CMD + N_U] + m.ustar, delayed_command=S[:, SIG_DELAYED:SIG_DELAYED + N_U] + m.ustar,
+        rotor_thrust=S[:, SIG_ROTOR:SIG_ROTOR + N_ROTORS] if rotors else None,
+        rotor_command=S[:, SIG_ROTOR_CMD:SIG_ROTOR_CMD + N_ROTORS] if rotors else None,
+        rotor_bounds=(float(m.f_min), float(m.f_max)) if rotors else None,
+        disturbance_force=S[:, SIG_FORCE:SIG_FORCE + N_FORCE],
+        sampled=m.sample_every > 0, delayed=m.delay_steps > 0, disturbed=config.disturbances.active,
+    )
