@@ -175,3 +175,29 @@ def test_settling_time_is_nan_when_never_settled():
     x[:, [0, 2, 4]] = (0.5 * T / 10)[:, None]  # halfway at the end
     m = compute_metrics(trace(states=x, reference=np.ones((T.size, 3))), config=cfg(SETPOINT))
     assert math.isnan(m.settling_time_s)
+
+
+def test_circular_mean_near_half_turn():
+    from poledrone.results.metrics import circular_mean_deg
+
+    lags = np.radians(np.r_[np.full(50, 179.0), np.full(50, -179.0)])
+    assert_allclose(abs(circular_mean_deg(lags)), 180.0, atol=1e-9)   # an arithmetic mean says 0
+    assert_allclose(circular_mean_deg(np.radians([170.0, -160.0])), -175.0, atol=1e-9)
+    assert_allclose(circular_mean_deg(np.radians([350.0, 20.0])), 5.0, atol=1e-9)  # unwrapped input
+    assert math.isnan(circular_mean_deg(np.array([])))
+    assert math.isnan(circular_mean_deg(np.radians([0.0, 180.0])))                # no mean direction
+
+
+@pytest.mark.parametrize("first, second, expected", [(179.0, -179.0, 180.0), (-178.0, 176.0, 179.0),
+                                                     (1.0, -3.0, -1.0)])
+def test_circle_phase_lag_is_a_circular_mean(first, second, expected):
+    # the drone trails by `first` deg during the first half of the window and by `second` after
+    ref = np.column_stack([0.5 * np.sin(3 * T), 0.5 * np.cos(3 * T), np.ones(T.size)])
+    lag = np.radians(np.where(T < 8.5, first, second))
+    x = np.zeros((T.size, 16))
+    x[:, IDX["x"]] = 0.4 * np.sin(3 * T - lag)
+    x[:, IDX["y"]] = 0.4 * np.cos(3 * T - lag)
+    m = compute_metrics(trace(states=x, reference=ref), config=cfg({"kind": "circle"}, metrics_from=7.0))
+    got = m.phase_lag_deg
+    assert_allclose(min(abs(got - expected), abs(abs(got - expected) - 360.0)), 0.0, atol=0.05)
+    assert_allclose(m.mean_radius_m, 0.4, rtol=1e-9)

@@ -312,3 +312,23 @@ def test_a_whole_section_swept_is_a_swept_key(tmp_path):
     figs = sweep_figures(folder, metric="rms_position_error_m", x="reference")
     ax = next(iter(figs.values())).axes[0]
     assert ax.get_xlabel().startswith("reference")
+
+
+def test_run_data_comes_from_the_config_model(tmp_path):
+    import h5py
+
+    from poledrone.plot.run import read_run
+
+    cfg = config_from_dict({"name": "short_pole", "plant": {"pole_length": 0.8}, "reference": {"kind": "setpoint"},
+                            "controller": {"kind": "lqr"}, "simulation": {"duration": 1.5}})
+    path = run_experiment(cfg, out=tmp_path / "p.h5").path
+    run = read_run(path)
+    assert run.config == cfg
+    assert (run.window_start, run.duration) == (cfg.simulation.window_start, 1.5)
+    assert (run.pole_length, run.reference_kind, run.controller_kind) == (0.8, "setpoint", "lqr")
+    fig = run_figures(path, topics=["pole"])["pole"]
+    assert "L = 0.8 m" in fig._suptitle.get_text()
+    with h5py.File(path, "a") as f:
+        f.attrs["config_json"] = '{"plant": {"pole_length": -1.0}}'
+    with pytest.raises(PlotError, match="config_json does not validate .*plant.pole_length"):
+        read_run(path)

@@ -1,7 +1,7 @@
 """Figures of a run file, like the thesis's chapter 5 (one per topic).
 
 ``run_figures(path)`` builds one matplotlib Figure per topic from an HDF5 run file
-(:mod:`poledrone.io` layout) and ``plot_run`` saves them as ``<run-stem>_<topic>.<fmt>``:
+(:mod:`poledrone.results.runfile` layout) and ``plot_run`` saves them as ``<run-stem>_<topic>.<fmt>``:
 
 ==========  ========================================================  ===================
 topic       content                                                   thesis (set-point / circle)
@@ -29,12 +29,13 @@ matplotlib is imported only when a figure is made.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError
 
+from ..config.schema import ExperimentConfig
 from .figures import PlotError, check_format, new_figure, save_figures, style
 
 # thesis figure numbers per topic: (set-point, circle); the plain LQR's x/y is Fig. 5.18
@@ -49,22 +50,48 @@ _THESIS_FIG = {
 # --------------------------------------------------------------------------- run files
 @dataclass(frozen=True)
 class RunData:
-    """What the figures need from one run file."""
+    """What the figures need from one run file.
+
+    ``config`` is the run's resolved config (its ``config_json`` attribute, validated again by
+    :class:`ExperimentConfig`), so the window, the pole length and the kinds come from the
+    config model and its defaults, never from a second copy of them here.
+    """
 
     path: Path
-    name: str
     time: np.ndarray
     signals: dict
     units: dict
-    config: dict
+    config: ExperimentConfig
     status: str
     message: str
     end_time: float
-    duration: float
-    window_start: float
-    pole_length: float
-    reference_kind: str
-    controller_kind: str
+
+    @property
+    def name(self) -> str:
+        return self.config.name
+
+    @property
+    def duration(self) -> float:
+        """s, the configured duration (a run that stopped early ends before it)."""
+        return self.config.simulation.duration
+
+    @property
+    def window_start(self) -> float:
+        """s, start of the metrics evaluation window (``simulation.window_start``)."""
+        return self.config.simulation.window_start
+
+    @property
+    def pole_length(self) -> float:
+        """m, the flown plant's pole length."""
+        return self.config.plant.pole_length
+
+    @property
+    def reference_kind(self) -> str:
+        return self.config.reference.kind
+
+    @property
+    def controller_kind(self) -> str:
+        return self.config.controller.kind
 
     @property
     def stopped(self) -> bool:
@@ -75,8 +102,8 @@ class RunData:
         return all(f"{s}_hat" in self.signals for s in ("a", "va", "b", "vb"))
 
     def observer_label(self) -> str:
-        poles = (self.config.get("observer") or {}).get("poles", [])
-        shown = [f"{p:g}" if not isinstance(p, list) else f"{p[0]:g}{p[1]:+g}j" for p in poles]
+        poles = self.config.observer.pole_values() if self.config.observer is not None else ()
+        shown = [f"{p.real:g}" if p.imag == 0 else f"{p.real:g}{p.imag:+g}j" for p in poles]
         return f"observer {{{', '.join(shown)}}}" if shown else "observer"
 
 
@@ -96,18 +123,18 @@ def read_run(path: str | Path) -> RunData:
             attrs = {k: _text(v) for k, v in f.attrs.items()}
     except (OSError, KeyError) as exc:
         raise PlotError(f"{path}: not a poledrone run file ({' '.join(str(exc).split())})") from None
-    config = json.loads(attrs.get("config_json", "{}"))
-    sim = config.get("simulation", {})
-    duration = float(sim.get("duration", time[-1] if time.size else 0.0))
-    metrics_from = sim.get("metrics_from")  # absent: the last third (config.SimulationConfig.window_start)
+    if "config_json" not in attrs:
+        raise PlotError(f"{path}: not a poledrone run file (no config_json attribute)")
+    try:
+        config = ExperimentConfig.model_validate_json(attrs["config_json"])
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(k) for k in first["loc"]) or "config"
+        raise PlotError(f"{path}: the run's config_json does not validate ({where}: {first['msg']})") from None
     return RunData(
-        path=path, name=str(config.get("name", path.stem)), time=time, signals=signals, units=units,
-        config=config, status=str(attrs.get("status", "completed")), message=str(attrs.get("message", "")),
-        end_time=float(attrs.get("end_time_s", time[-1] if time.size else 0.0)), duration=duration,
-        window_start=duration * 2.0 / 3.0 if metrics_from is None else float(metrics_from),
-        pole_length=float(config.get("plant", {}).get("pole_length", 1.0)),
-        reference_kind=str(config.get("reference", {}).get("kind", "")),
-        controller_kind=str(config.get("controller", {}).get("kind", "fslqr")),
+        path=path, time=time, signals=signals, units=units, config=config,
+        status=str(attrs.get("status", "completed")), message=str(attrs.get("message", "")),
+        end_time=float(attrs.get("end_time_s", time[-1] if time.size else 0.0)),
     )
 
 

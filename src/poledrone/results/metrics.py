@@ -2,7 +2,7 @@
 
 Whole run: peak angles, tilt, pole tilt, thrust and torque extremes, control energy,
 status and end time.  Evaluation window ``[simulation.window_start, end]``: position
-error; circle radius and phase lag; set-point final error, settling time, overshoot;
+error; circle radius and phase lag (a circular mean); set-point final error, settling time, overshoot;
 observer estimation error.  A window that the run never reached gives NaN.
 """
 
@@ -75,8 +75,23 @@ def _trapz(y: np.ndarray, t: np.ndarray) -> float:
     return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t))) if t.size > 1 else 0.0
 
 
-def _wrap_deg(angle_rad: np.ndarray) -> np.ndarray:
-    return np.degrees((angle_rad + np.pi) % (2 * np.pi) - np.pi)
+def circular_mean_deg(angle_rad: np.ndarray) -> float:
+    """Mean of angles on the unit circle: the angle of the mean of e^{j angle}, degrees in (-180, 180].
+
+    A mean of wrapped angles is wrong near +-180 deg (179 and -179 average to 0, not 180).
+    NaN for no angles or when the angles cancel (|mean of e^{j angle}| below 1e-12).
+
+    Parameters
+    ----------
+    angle_rad : (N,) array — rad, any wrapping
+    """
+    if not np.size(angle_rad):
+        return math.nan
+    mean = complex(np.mean(np.exp(1j * np.asarray(angle_rad, float))))
+    if abs(mean) < 1e-12:
+        return math.nan
+    deg = math.degrees(math.atan2(mean.imag, mean.real))
+    return 180.0 if deg == -180.0 else deg
 
 
 def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
@@ -117,12 +132,12 @@ def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
         dx, dy = pos[win, 0] - cx, pos[win, 1] - cy
         rx, ry = result.reference[win, 0] - cx, result.reference[win, 1] - cy
         radius = np.hypot(dx, dy)
-        lag = _wrap_deg(np.arctan2(rx, ry) - np.arctan2(dx, dy))
+        lag = np.arctan2(rx, ry) - np.arctan2(dx, dy)  # rad, the reference's angle ahead of the drone's
         mean_r = float(np.mean(radius)) if radius.size else nan
         fields.update(
             mean_radius_m=mean_r,
             radius_error_pct=100.0 * (mean_r - ref.radius) / ref.radius,
-            phase_lag_deg=float(np.mean(lag)) if lag.size else nan,
+            phase_lag_deg=circular_mean_deg(lag),
         )
     elif isinstance(ref, SetpointReference):
         target = np.asarray(ref.position)
