@@ -41,9 +41,12 @@ def constant_force(ev: Evidence) -> list[str]:
         lines += [
             f"The x and y weights are resonators {w.resonator.gain:g}/(s² + {w.resonator.omega ** 2:g}), with poles at "
             f"±{w.resonator.omega:g}j" + when(w.resonator.omega > 0, " and none at s = 0: they are an internal model of a "
-            f"{w.resonator.omega:g} rad/s sinusoid, not of a constant.") + " The set-point converges in the ideal world "
-            "because nothing pushes the drone. The steady offset per newton of constant force on the drone, "
-            "G(0) of the hover linearization, says what a push does:",
+            f"{w.resonator.omega:g} rad/s sinusoid, not of a constant.")
+            + when(o.metrics.final_position_error_m < 0.01 and min(abs(g_t[0, 0]), abs(g_t[1, 1])) > 1e-9,
+                   f" The set-point converges (final error {o.metrics.final_position_error_m:.2g} m) in the ideal world "
+                   "because nothing pushes the drone.")
+            + " The steady offset per newton of constant force on the drone, G(0) of the hover linearization, "
+            "says what a push does:",
             "",
         ]
     lines += ["| design | x per N along x (m/N) | y per N along y | z per N along z | largest cross term |",
@@ -75,9 +78,13 @@ def constant_force(ev: Evidence) -> list[str]:
                   "(run `poledrone reproduce` again).", ""]
     else:
         off_t, off_d = window_offset(thesis.outcome), window_offset(double.outcome)
+        pred = g_t @ np.asarray(WIND_FORCE_N)
         lines += [when(math.hypot(off_t[0], off_t[1]) > 0.01 > abs(off_t[2]),
+                       f"Flown, the thesis design keeps {math.hypot(off_t[0], off_t[1]):.3g} m of horizontal offset "
+                       f"(linear prediction {math.hypot(pred[0], pred[1]):.3g} m) and {abs(off_t[2]):.2g} m on z: x and y "
+                       "keep the offset, z rejects it; ",
                        f"Flown, the thesis design keeps {math.hypot(off_t[0], off_t[1]):.3g} m of horizontal offset and "
-                       f"{abs(off_t[2]):.2g} m on z; ", "Flown, the thesis design does not show the predicted pattern; ")
+                       f"{abs(off_t[2]):.2g} m on z, not the predicted pattern; ")
                   + when(float(np.linalg.norm(off_d)) < 1e-3, f"the double filter ends {np.linalg.norm(off_d):.2g} m "
                                                               "from the set-point.",
                          f"the double filter ends {np.linalg.norm(off_d):.3g} m from the set-point."), ""]
@@ -134,12 +141,12 @@ def zero_and_lqr(ev: Evidence) -> list[str]:
     Tv_lq = reference_response(lq.design, 1j * w, velocity_reference=True)
     z_fs, z_lq = right_half_plane_real_zero(fs.design), right_half_plane_real_zero(lq.design)
     ap = allpass_phase_deg(z_fs, w)
-    lines = [f"## The zero at +sqrt(g/L) and the plain LQR", "",
-             f"With the pole passive, x_ref -> x has a zero in the right half plane. Its zeros, from the linear closed "
-             f"loop (reference on the position error, velocity references zero):", "",
+    lines = ["## The zero at +sqrt(g/L) and the plain LQR", "",
+             "The zeros of x_ref -> x, from the linear closed loop (reference on the position error, velocity "
+             "references zero; conjugate pairs shown once):", "",
              f"- FS-LQR: {', '.join(_c(z) for z in transmission_zeros(fs.design) if z.imag >= 0)}",
              f"- plain LQR: {', '.join(_c(z) for z in transmission_zeros(lq.design) if z.imag >= 0)}", "",
-             f"The right-half-plane zero is {z_fs:.8g} rad/s (FS-LQR) and {z_lq:.8g} rad/s (plain LQR); sqrt(g/L) = "
+             f"The right-half-plane real zero is {z_fs:.8g} rad/s (FS-LQR) and {z_lq:.8g} rad/s (plain LQR); sqrt(g/L) = "
              f"{root:.8g} rad/s at L = {plant.pole_length:g} m (relative differences {abs(z_fs / root - 1):.1e}, "
              f"{abs(z_lq / root - 1):.1e}): " + when(max(abs(z_fs / root - 1), abs(z_lq / root - 1)) < 1e-6,
                                                        "the same for both controllers, a property of the plant.",
