@@ -171,7 +171,11 @@ def zero_and_lqr(ev: Evidence) -> list[str]:
     lines += [
         when(abs(T_fs - 1) < 1e-6, f"The FS-LQR supplies that lead with its resonator: T(j{w:g}) = 1 to {abs(T_fs - 1):.0e}, "
                                    f"paid for with a lightly damped pair at {_c(slow)} (damping {-slow.real / abs(slow):.3f}) "
-                                   f"next to j{w:g}; the nonlinear runs approach radius ratio 1 and lead 0 as that mode decays. ")
+                                   f"next to j{w:g}"
+             + when(abs(ev.long_circle.metrics.mean_radius_m / R - 1) < abs(fs.metrics.mean_radius_m / R - 1),
+                    f"; the nonlinear runs approach radius ratio 1 as that mode decays ({fs.metrics.mean_radius_m / R:.4f} "
+                    f"after {fs.config.simulation.duration:g} s, {ev.long_circle.metrics.mean_radius_m / R:.4f} after "
+                    f"{ev.long_circle.config.simulation.duration:g} s)") + ". ")
         + when(abs(T_lq) < 0.5, f"The plain LQR has no internal model at {w:g} rad/s and sees the circle only through "
                                 f"the position error: the linear loop predicts a radius of {R * abs(T_lq):.3g} m and a "
                                 f"lead of {_deg(T_lq):.3g} deg; the nonlinear run flies {m.mean_radius_m:.3g} m and "

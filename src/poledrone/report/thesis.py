@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..config.schema import ResonatorWeight
 from .claims import Claim, count_verdicts, fmt, render_claims, when
 from .evidence import force_offset_gain, mean_window_thrust, reference_response, right_half_plane_real_zero, \
     window_offset, window_stats
@@ -44,6 +45,7 @@ def _setpoint_claims(ev: Evidence) -> list[Claim]:
     t0 = reference_response(o.design, 0.0)
     g0 = force_offset_gain(o.design)
     per_axis = max(m.max_abs_roll_deg, m.max_abs_pitch_deg)
+    resonator = isinstance(o.config.controller.state_weights.get("x"), ResonatorWeight) if o.design.kind == "fslqr" else False
     name = f"set-point ({', '.join(f'{p:g}' for p in ref.position)})"
     return [
         Claim(name, "converges on x, y (no integrator needed) and z", "final_position_error_m", m.final_position_error_m,
@@ -52,8 +54,10 @@ def _setpoint_claims(ev: Evidence) -> list[Claim]:
                        f"{fmt(m.overshoot_pct)} %.",
               note=when(m.final_position_error_m < CONVERGED_M and abs(t0 - 1) < 1e-6,
                         f"The linear loop's x_ref -> x gain at s = 0 is {t0.real:.6f}: with nothing pushing the drone "
-                        f"the plant's own integrators carry x to x_ref. The resonators have no pole at s = 0; a constant "
-                        f"force leaves {abs(g0[0, 0]):.3g} m per N on x (rows below).")),
+                        "the plant's own integrators carry x to x_ref.")
+              + when(resonator and abs(g0[0, 0]) > GAIN_ZERO,
+                     f" The resonators have no pole at s = 0; a constant force leaves {abs(g0[0, 0]):.3g} m per N on x "
+                     "(rows below).")),
         Claim(name, "max drone inclination < 11 deg", "max(max_abs_roll_deg, max_abs_pitch_deg)", per_axis, 11.0, "<",
               " deg", evidence=f"roll {fmt(m.max_abs_roll_deg)}, pitch {fmt(m.max_abs_pitch_deg)}, body tilt "
                                f"(max_tilt_deg) {fmt(m.max_tilt_deg)} deg.",
