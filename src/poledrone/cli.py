@@ -262,6 +262,39 @@ def reproduce(
     print(f"wrote {path}")
 
 
+# ---- robustness (poledrone.report.robustness) ----
+@app.command()
+@guarded
+def robustness(
+    configs: Annotated[list[Path], typer.Argument(help="One or more experiment configs (designs side by side).",
+                                                  show_default=False)],
+    json_out: JsonOpt = False,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Write the markdown report (and its figure beside it).")] = None,
+    linear_only: Annotated[bool, typer.Option("--linear-only", help="Margins only: no nonlinear confirmations or "
+                                                                    "effect ladder (seconds instead of a minute).")] = False,
+    set_: SetOpt = None,
+) -> None:
+    """Margins of each design (delay, motor lag, sample time, disk, mass), confirmed by nonlinear runs, and
+    the effect ladder: which reality effect breaks the design first."""
+    from .report.robustness import robustness as assess_all
+    from .report.robustness_md import write_report
+
+    designs = assess_all([_load(c, set_) for c in configs], nonlinear=not linear_only)
+    if out is not None:
+        command = "poledrone robustness " + " ".join(str(c) for c in configs) + f" --out {out}" + \
+            (" --linear-only" if linear_only else "")
+        for path in write_report(designs, out=out, command=command):
+            _err(f"wrote {path}")
+    if json_out:
+        print(json.dumps(_clean([r.summary() for r in designs] if len(designs) > 1 else designs[0].summary())))
+    elif out is None:
+        for r in designs:
+            m = r.summary()["margins"]
+            print(f"{r.name}: delay margin {m['delay_s'] * 1e3:.4g} ms, motor-lag margin {m['motor_lag_s'] * 1e3:.4g} ms, "
+                  f"max sample time {m['max_sample_time_s'] * 1e3:.4g} ms, disk (all loops) phase "
+                  f"{m['disk']['all_loops']['phase_deg']:.3g} deg")
+
+
 # ---- sweep (poledrone.sweep) ----
 @app.command()
 @guarded

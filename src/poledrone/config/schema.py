@@ -407,9 +407,12 @@ class SimulationConfig(Strict):
 
 # --------------------------------------------------------------------------- actuators
 class IdealActuators(Strict):
-    """The plant receives the commanded thrust and torques (the thesis)."""
+    """The plant receives the commanded thrust and torques (the thesis), optionally through a
+    first-order lag of ``time_constant`` s on each of the four (no saturation: the lag alone,
+    as the motor-lag margin assumes)."""
 
     kind: Literal["ideal"] = "ideal"
+    time_constant: NonNegative = 0.0
 
 
 class RotorActuators(Strict):

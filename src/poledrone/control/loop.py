@@ -72,7 +72,7 @@ def scan_bisect(stable: Callable[[float], bool], grid: Sequence[float], *, tol: 
 
     grid = list(grid)
     if not check(grid[0]):
-        return Bracket(math.nan, grid[0], calls)
+        return Bracket(math.nan, float(grid[0]), calls)
     lo, hi = grid[0], None
     for p in grid[1:]:
         if not check(p):
@@ -80,14 +80,14 @@ def scan_bisect(stable: Callable[[float], bool], grid: Sequence[float], *, tol: 
             break
         lo = p
     if hi is None:
-        return Bracket(lo, math.copysign(math.inf, grid[-1] - grid[0]), calls)
+        return Bracket(float(lo), math.copysign(math.inf, grid[-1] - grid[0]), calls)
     while (abs(hi - lo) > 1) if integer else (abs(hi - lo) > tol * abs(hi)):
         mid = (lo + hi) // 2 if integer else 0.5 * (lo + hi)
         if check(mid):
             lo = mid
         else:
             hi = mid
-    return Bracket(lo, hi, calls)
+    return Bracket(float(lo), float(hi), calls)
 
 
 def open_loop(A, B, Ac, Bc, Cc, Dc) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

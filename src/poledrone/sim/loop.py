@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import expm
 
-from ..config.schema import ExperimentConfig, RotorActuators, whole_steps
+from ..config.schema import ExperimentConfig, IdealActuators, RotorActuators, whole_steps
 from ..control.design import Design
 from ..model.names import IDX, N_STATES
 from ..model.plant import hover, plant_vector
@@ -144,6 +144,11 @@ def loop_matrices(config: ExperimentConfig, design: Design) -> LoopMatrices:
         f0 = np.clip(unmix @ ustar, act.min_rotor_thrust, act.max_rotor_thrust)[:n_lag]
         rotors = dict(actuator=ACT_ROTORS, mix=mix, unmix=unmix, f_min=act.min_rotor_thrust,
                       f_max=act.max_rotor_thrust, tau=act.time_constant, n_lag=n_lag)
+    elif isinstance(act, IdealActuators) and act.time_constant > 0:
+        # a lag on (T, tau) is the rotor stage with an identity mixer and no bounds
+        f0 = ustar.copy()
+        rotors = dict(actuator=ACT_ROTORS, mix=np.eye(N_ROTORS), unmix=np.eye(N_ROTORS), f_min=-np.inf,
+                      f_max=np.inf, tau=act.time_constant, n_lag=N_ROTORS)
     rng = np.random.default_rng(config.noise.seed)
     noise = noise_schedule(config.noise, duration=sim.duration, dt=sim.dt, rng=rng)
     L = config.plant.pole_length

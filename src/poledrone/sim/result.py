@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config.schema import ExperimentConfig
+from ..config.schema import ExperimentConfig, RotorActuators
 from ..control.design import Design
 from ..model.names import N_STATES, STATE_NAMES
 from .layout import (
@@ -109,7 +109,7 @@ def build_result(config: ExperimentConfig, design: Design, m: LoopMatrices, X: n
     if nsub > 1 and not unstable_step:
         notes.append(f"dt = {sim.dt:g} s is unstable for the fastest closed-loop mode (|lambda| = {lam:.4g} rad/s): "
                      f"integrated with {nsub} RK4 substeps of {h:.3g} s")
-    rotors = m.actuator == ACT_ROTORS
+    rotors = isinstance(config.actuators, RotorActuators)  # an ideal lag runs the same stage, without rotors
     noisy = tuple(STATE_NAMES[i] for i in m.noise.channels)
     return SimResult(
         time=t, states=x, inputs=inputs, du=inputs - m.ustar, reference=r, measurements=y, estimates=xh,
