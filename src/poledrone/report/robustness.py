@@ -31,7 +31,7 @@ INSIDE = 0.95   # x margin: expected to complete
 OUTSIDE = 1.05  # x margin: expected to fail
 STEPS_PER_MARGIN = 40   # a time margin is resolved with dt = margin / STEPS_PER_MARGIN (rounded down to 1-2-5)
 DELAY_DURATION_S = 5.0  # confirmations of fast (delay, sample time) instabilities
-MAX_CONFIRM_STEPS = 200_000  # a very small margin (the plain LQR's) shortens the run instead
+MAX_CONFIRM_STEPS = 1_000_000  # a very small margin (the plain LQR's: 2 s at 2 us) shortens the run instead
 LAG_DURATION_S = 60.0   # the lag's instability grows slowly (about 0.3 1/s just past the thesis margin)
 MASS_DURATION_S = 30.0
 

@@ -90,18 +90,25 @@ def ladder_table(r: DesignRobustness) -> list[str]:
     for lad in r.ladders:
         e = lad.effect
         flown = ", ".join(f"{fmt(t.value)} ({t.status})" for t in lad.trials)
-        breaks = "—" if lad.breaks_at is None else f"{fmt(lad.breaks_at)} {e.unit}".strip()
+        breaks = "—" if lad.breaks_at is None else _with_unit(lad.breaks_at, e.unit)
         sev = "—" if math.isinf(lad.severity) else f"{fmt(lad.severity)}x"
         verdict = _ladder_verdict(lad)
-        out.append(f"| {e.name} | {fmt(e.plausible)} {e.unit} ({e.source}) | {flown} | {breaks} | {sev} | {verdict} |")
+        out.append(f"| {e.name} | {_with_unit(e.plausible, e.unit)} ({e.source}) | {flown} | {breaks} | {sev} | {verdict} |")
     return out
 
 
 def _ladder_verdict(lad: Ladder) -> str:
     if lad.breaks_at is None:
-        return f"flies every value tried (up to {fmt(lad.trials[-1].value)} {lad.effect.unit})".rstrip()
-    return ("**breaks below the plausible value**" if lad.severity <= 1
-            else f"survives the plausible value, breaks at {fmt(lad.severity)}x it")
+        return f"flies every value tried (up to {_with_unit(lad.trials[-1].value, lad.effect.unit)})"
+    if lad.severity < 1:
+        return "**breaks below the plausible value**"
+    if lad.severity == 1:
+        return "**breaks at the plausible value**"
+    return f"survives the plausible value, breaks at {fmt(lad.severity)}x it"
+
+
+def _with_unit(value: float, unit: str) -> str:
+    return f"{fmt(value)} {unit}".strip()
 
 
 def first_to_break(r: DesignRobustness) -> str:
@@ -111,8 +118,8 @@ def first_to_break(r: DesignRobustness) -> str:
         return f"No effect on the ladder broke {r.name} at any value tried."
     e = first.effect
     trial = next(t for t in first.trials if t.status != "completed")
-    return (f"{e.name} breaks {r.name} first: at {fmt(first.breaks_at)} {e.unit}, {fmt(first.severity)}x the "
-            f"plausible {fmt(e.plausible)} {e.unit} ({trial.status} at t = {fmt(trial.end_time_s, 4)} s)"
+    return (f"{e.name} breaks {r.name} first: at {_with_unit(first.breaks_at, e.unit)}, {fmt(first.severity)}x the "
+            f"plausible {_with_unit(e.plausible, e.unit)} ({trial.status} at t = {fmt(trial.end_time_s, 4)} s)"
             + when(first.severity <= 1, ": a real vehicle would not fly this design.", "."))
 
 
