@@ -17,6 +17,10 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
+
+from poledrone.model.names import IDX
+
 ROOT = Path(__file__).resolve().parents[2]
 BEGIN, END = "<!-- reality-table: begin (results/reality/make_table.py) -->", "<!-- reality-table: end -->"
 ROWS = (  # (effect, config relative to the repository root)
@@ -25,6 +29,7 @@ ROWS = (  # (effect, config relative to the repository root)
     ("10 ms latency", "configs/reality/circle_delay_10ms.yaml"),
     ("500 Hz digital controller", "configs/reality/circle_500hz.yaml"),
     ("0.5 N constant wind along x", "configs/reality/circle_wind.yaml"),
+    ("0.5 N wind, double filter 500/(s²+9) + 20/s on x, y", "configs/reality/circle_wind_double_filter.yaml"),
     ("gusts 0.2 N (0.1 N in z), 0.5 s", "configs/reality/circle_gusts.yaml"),
     ("0.1 N s push on the drone at 5 s", "configs/reality/circle_push.yaml"),
     ("0.1 kg uniform-rod pole, designed on it", "configs/reality/circle_pole_100g.yaml"),
@@ -43,36 +48,102 @@ def _fmt(value, spec: str) -> str:
     return format(value, spec)
 
 
-def table() -> str:
-    """Run every row and return the markdown table."""
+def table(notes: list[str]) -> str:
+    """Run every row and return the markdown table; facts behind the sentences go to ``notes``."""
     from poledrone.config.loader import load_config
     from poledrone.control.design import DesignError
     from poledrone.experiment import run_experiment
     from poledrone.sim.simulate import SimulationError
 
-    lines = ["| effect | config | status | end s | radius error % | rms position error m | max pole tilt deg "
-             "| max tilt deg | peak rotor thrust N | saturation fraction |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| effect | config | status | end s | radius error % | mean offset x, y m | max pole tilt deg "
+             "| max tilt deg | peak rotor thrust N | rotor commands N | saturation fraction |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for effect, rel in ROWS:
         config = load_config(ROOT / rel)
         try:
-            m = run_experiment(config, write=False).metrics
+            outcome = run_experiment(config, write=False)
         except (DesignError, SimulationError) as exc:
-            lines.append(f"| {effect} | `{rel}` | {type(exc).__name__}: {exc} | | | | | | | |")
+            lines.append(f"| {effect} | `{rel}` | {type(exc).__name__}: {exc} | | | | | | | | |")
             continue
+        m, r = outcome.metrics, outcome.result
+        win = r.time >= config.simulation.window_start - 1e-12
+        if m.status == "completed":
+            off = np.mean(r.states[win][:, [IDX["x"], IDX["y"]]] - r.reference[win, :2], axis=0)
+            offset = f"{off[0]:+.3f}, {off[1]:+.3f}"
+        else:
+            offset = "n/a"
+        commands = "—" if r.rotor_command is None else f"{np.min(r.rotor_command):.3g} to {np.max(r.rotor_command):.3g}"
+        if r.rotor_command is not None:
+            lo, hi = r.rotor_bounds
+            at = np.any((r.rotor_command <= lo) | (r.rotor_command >= hi), axis=1)
+            last = f"the last at t = {r.time[at][-1]:.3f} s" if at.any() else "none"
+            notes.append(f"- {effect}: samples with a rotor command at a bound ({lo:g} or {hi:g} N): "
+                         f"{int(at.sum())} of {at.size}, {last}; {r.message}")
+        elif m.status != "completed":
+            notes.append(f"- {effect}: {r.message}")
         lines.append(
             f"| {effect} | `{rel}` | {m.status} | {_fmt(m.end_time_s, '.3f')} | {_fmt(m.radius_error_pct, '.2f')} "
-            f"| {_fmt(m.rms_position_error_m, '.4f')} | {_fmt(m.max_pole_tilt_deg, '.2f')} "
-            f"| {_fmt(m.max_tilt_deg, '.2f')} | {_fmt(m.max_rotor_thrust_N, '.3f')} "
+            f"| {offset} | {_fmt(m.max_pole_tilt_deg, '.2f')} "
+            f"| {_fmt(m.max_tilt_deg, '.2f')} | {_fmt(m.max_rotor_thrust_N, '.3f')} | {commands} "
             f"| {_fmt(m.saturation_fraction, '.4f')} |")
     return "\n".join(lines)
+
+
+def delay_margin() -> tuple[float, float]:
+    """The thesis design's delay margin at the plant input: the smallest uniform delay d (s) that
+    puts an eigenvalue of the loop gain K(jw) G(jw) e^{-jwd} on 1, and its frequency (rad/s)."""
+    from poledrone.config.loader import load_config
+    from poledrone.control.design import design
+
+    d = design(load_config(ROOT / "configs/circle.yaml"))
+    A, B = d.linear.A, d.linear.B
+    Ac, Bc, Cc, Dc = d.controller_ss()
+    best = (math.inf, math.nan)
+    w_grid = np.logspace(-1, 4, 20001)
+    mags = []
+    for w in w_grid:
+        G = np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, B)
+        K = Cc @ np.linalg.solve(1j * w * np.eye(Ac.shape[0]) - Ac, Bc) + Dc
+        mags.append(np.linalg.eigvals(K @ G))
+    for k in range(len(w_grid) - 1):
+        for mu in mags[k + 1]:
+            if np.any((np.abs(mags[k]) - 1.0) * (abs(mu) - 1.0) <= 0) and abs(abs(mu) - 1.0) < 0.02:
+                delay = (np.angle(mu) % (2 * np.pi)) / w_grid[k + 1]
+                if delay < best[0]:
+                    best = (delay, w_grid[k + 1])
+    return best
+
+
+def scans() -> list[str]:
+    """The largest latency and sample time (whole ms) with which the thesis circle still completes."""
+    from poledrone.config.loader import load_config
+    from poledrone.experiment import run_experiment
+
+    out = []
+    for key, label in (("controller.delay", "latency"), ("controller.sample_time", "sample time")):
+        flown = []
+        for ms in range(1, 11):
+            config = load_config(ROOT / "configs/circle.yaml", overrides=(f"{key}={ms / 1000}",))
+            status = run_experiment(config, write=False).metrics.status
+            flown.append(f"{ms} ms {status}")
+        out.append(f"- {label} ({key}): " + ", ".join(flown))
+    return out
+
+
+def facts() -> list[str]:
+    """Measured facts behind the table's sentences: the delay margin and the latency/sample-time scans."""
+    delay, w = delay_margin()
+    lines = [f"- delay margin of the thesis design (linearized loop, broken at the four plant inputs): "
+             f"{1000 * delay:.2f} ms, at {w:.0f} rad/s"]
+    return lines + scans()
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--readme", type=Path, help="replace the table between the reality-table markers of this file")
     args = p.parse_args(argv)
-    text = table()
+    notes: list[str] = []
+    text = table(notes) + "\n\n" + "\n".join(notes + facts())
     print(text)
     if args.readme:
         readme = args.readme.read_text()
