@@ -25,12 +25,15 @@ from poledrone.control.design import (
     check_lqr_assumptions,
     design,
     design_observer,
+    lqr_gain,
+    match_poles,
     solve_lqr,
     sort_slowest_first,
 )
 from poledrone.config.loader import config_from_dict
 from poledrone.model.plant import linearize
-from poledrone.control.shaping import weight_filter
+from poledrone.control.placement import place
+from poledrone.control.shaping import tf2ss, weight_filter
 
 OMEGAS = np.array([0.1, 1.0, 2.5, 7.0, 40.0, 666.0, 5000.0])
 
@@ -323,7 +326,6 @@ def test_lead_frequency_response():
 @pytest.mark.parametrize("num, den", [([500.0], [1.0, 0.0, 9.0]), ([2.0, 3.0], [1.0, 4.0, 5.0]),
                                       ([0.03, 1.0], [0.0015, 1.0]), ([1.0, -2.0, 7.0], [2.0, 1.0, 3.0]),
                                       ([0.0, 1.0], [1.0, 1.0])])
-@pytest.mark.filterwarnings("ignore::scipy.signal.BadCoefficients")
 def test_tf_frequency_response(num, den):
     f = weight_filter(W({"tf": {"num": num, "den": den}}, TfWeight), name="q")
     assert f.order == len(den) - 1
@@ -415,3 +417,98 @@ def test_small_but_nonzero_weights_are_detectable():
     d = design(config_from_dict({"controller": {"state_weights": {"x": 1e-4, "y": 1e-4}}}))
     assert d.closed_loop_poles.real.max() < 0
     assert d.controllability_augmented.rank == d.controllability_augmented.n == 21
+
+
+# --------------------------------------------------------------------------- python-control cross-checks
+# The design solves the Riccati equation with scipy and places the observer poles with a port
+# of control.place's algorithm, so that a run need not import python-control; these tests hold
+# every result to python-control's own.
+@pytest.mark.parametrize("which", ["fslqr", "plain_lqr"])
+def test_riccati_gain_matches_control_lqr(which, request):
+    d = request.getfixturevalue(which)
+    K_ctrl = np.asarray(control.lqr(d.A_a, d.B_a, d.Q_a, d.R_a, d.N_a)[0])
+    # python-control uses slycot's sg02ad when slycot is installed: a different solver, so
+    # the gains agree to the solvers' accuracy relative to the gain's size
+    assert_allclose(d.K, K_ctrl, rtol=1e-8, atol=1e-8 * np.abs(K_ctrl).max())
+    # without slycot python-control solves with scipy exactly as we do: the same numbers
+    X, _, K_sp = control.care(d.A_a, d.B_a, d.Q_a, d.R_a, d.N_a, method="scipy")
+    assert_allclose(d.K, K_sp, rtol=1e-13, atol=0)
+    assert_allclose(lqr_gain(d.A_a, d.B_a, d.Q_a, d.R_a, d.N_a), d.K, rtol=0, atol=0)
+
+
+def test_riccati_gain_solves_the_riccati_equation(fslqr):
+    d = fslqr
+    P = sla.solve_continuous_are(d.A_a, d.B_a, d.Q_a, d.R_a, s=d.N_a)
+    res = d.A_a.T @ P + P @ d.A_a - (P @ d.B_a + d.N_a) @ d.K + d.Q_a
+    assert np.abs(res).max() <= 1e-10 * np.abs(d.Q_a).max()
+    assert_allclose(d.K, np.linalg.solve(d.R_a, d.B_a.T @ P + d.N_a.T), rtol=1e-12, atol=1e-12 * np.abs(d.K).max())
+
+
+OBSERVER_POLES = [(-1.0, -2.0, -5.0, -12.0), (-10.0, -20.0, -50.0, -120.0), (-2 + 1j, -2 - 1j, -3.0, -4.0),
+                  (-3 + 2j, -3 - 2j, -6 + 1j, -6 - 1j), (-4.0, -4.0, -6.0, -6.0), (-1.0, -1.5, -200.0, -300.0)]
+
+
+@pytest.mark.parametrize("poles", OBSERVER_POLES)
+def test_observer_gain_matches_control_place(poles):
+    lin = linearize(PlantConfig().params())
+    obs = design_observer(lin, poles)
+    H_ctrl = np.asarray(control.place(obs.A_p.T, -obs.C_p.T, np.array(poles, complex))).T
+    assert_allclose(obs.H, H_ctrl, rtol=1e-12, atol=1e-12 * np.abs(H_ctrl).max())
+
+
+def _random_placement_case(seed):
+    rng = np.random.default_rng(seed)
+    n, m = [(4, 2), (5, 2), (6, 3), (3, 1), (4, 4), (5, 1)][seed % 6]
+    A, B = rng.standard_normal((n, n)), rng.standard_normal((n, m))
+    poles = list(-rng.uniform(0.5, 10.0, n))
+    if n >= 4:  # one complex pair
+        poles[:2] = [complex(-1.5, 2.0), complex(-1.5, -2.0)]
+    return A, B, np.array(poles, complex)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_place_matches_control_place_on_random_systems(seed):
+    A, B, poles = _random_placement_case(seed)
+    K = place(A, B, poles)
+    K_ctrl = np.asarray(control.place(A, B, poles))
+    assert_allclose(K, K_ctrl, rtol=1e-12, atol=1e-12 * np.abs(K_ctrl).max())
+    assert_same_spectrum(np.linalg.eigvals(A - B @ K), poles, rtol=1e-6)
+
+
+def test_place_rejects_what_control_place_rejects():
+    A = np.diag([1.0, 2.0, 3.0])
+    B = np.ones((3, 1))
+    for poles in ([-1.0, -1.0, -2.0], [-1 + 1j, -2.0, -3.0], [-1.0, -2.0]):
+        with pytest.raises(ValueError):
+            control.place(A, B, poles)
+        with pytest.raises(ValueError):
+            place(A, B, poles)
+
+
+def test_match_poles_pairs_by_least_total_distance():
+    requested = np.array([-1.0, -2.0, -5.0, -12.0], complex)
+    achieved = np.array([-12.0 + 1e-9j, -2.0000001, -1.0, -5.0], complex)
+    assert_allclose(match_poles(requested, achieved), [-1.0, -2.0000001, -5.0, -12.0 + 1e-9j], rtol=0, atol=0)
+    # greedy nearest-first would pair -1.9 with -2 and leave -10 for -1
+    assert_allclose(match_poles(np.array([-1.0, -2.0]), np.array([-1.9, -10.0])), [-1.9, -10.0], rtol=0, atol=0)
+    cost = np.abs(requested[:, None] - achieved[None, :])
+    rows, cols = linear_sum_assignment(cost)
+    assert_allclose(match_poles(requested, achieved), achieved[cols], rtol=0, atol=0)
+
+
+TF_CASES = [([500.0], [1.0, 0.0, 9.0]), ([2.0, 3.0], [1.0, 4.0, 5.0]), ([0.03, 1.0], [0.0015, 1.0]),
+            ([1.0, -2.0, 7.0], [2.0, 1.0, 3.0]), ([0.0, 1.0], [1.0, 1.0]), ([3.0], [2.0]),
+            ([1e-16, 1.0, 2.0], [1.0, 3.0, 4.0]), ([1.0, 0.0, 0.0, 0.0], [1.0, 2.0, 3.0, 4.0]), ([0.0], [1.0, 1.0])]
+
+
+@pytest.mark.parametrize("num, den", TF_CASES)
+@pytest.mark.filterwarnings("ignore:Badly conditioned filter coefficients")
+def test_tf2ss_is_scipy_tf2ss(num, den):
+    from scipy.signal import tf2ss as scipy_tf2ss
+
+    A, B, C, D = tf2ss(num, den)
+    A_s, B_s, C_s, D_s = scipy_tf2ss(num, den)
+    for mine, theirs in ((A, A_s), (B, B_s), (C, C_s)):
+        assert mine.shape == theirs.shape
+        assert_allclose(mine, theirs, rtol=0, atol=0)
+    assert D == np.asarray(D_s).item()

@@ -14,7 +14,6 @@ import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
-import numpy as np
 import typer
 
 from .config.loader import ConfigError, load_config, resolved_dict
@@ -52,23 +51,31 @@ def _err(line: str) -> None:
     print(line, file=sys.stderr)
 
 
+def _loaded(module: str, name: str) -> tuple[type[BaseException], ...]:
+    """The exception class ``module.name`` if that module was imported, else () (catches nothing).
+
+    An exception of a module never imported cannot have been raised, and importing the
+    design (scipy) or the simulator (numba) only to name their errors would make every
+    command pay for them.
+    """
+    mod = sys.modules.get(module)
+    return (getattr(mod, name),) if mod is not None else ()
+
+
 def guarded(fn):
     """Map library errors to one line each and an exit code (0 ok, 1 failed, 2 bad input)."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        from .control.design import DesignError
-        from .sim.simulate import SimulationError
-
         try:
             return fn(*args, **kwargs)
         except Exit as exc:
             lines, code = exc.lines, exc.code
         except ConfigError as exc:
             lines, code = exc.problems, 2
-        except DesignError as exc:
+        except _loaded("poledrone.control.design", "DesignError") as exc:
             lines, code = [f"error: design failed: {exc}"], 1
-        except SimulationError as exc:
+        except _loaded("poledrone.sim.simulate", "SimulationError") as exc:
             lines, code = [f"error: cannot simulate: {exc}"], 1
         except KeyboardInterrupt:
             lines, code = ["interrupted"], 130
@@ -88,12 +95,21 @@ def guarded(fn):
     return wrapper
 
 
+def _announce_compilation() -> None:
+    """Say on stderr when the simulation kernels compile (a cold numba cache: seconds)."""
+    from .sim.numba_cache import announce_compilation
+
+    announce_compilation()
+
+
 def _load(config: Path, overrides: list[str] | None):
     return load_config(config, overrides=tuple(overrides or ()))
 
 
 def _clean(value):
     """JSON-safe: NaN/inf become null, numpy scalars become Python numbers."""
+    import numpy as np
+
     if isinstance(value, dict):
         return {k: _clean(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -106,6 +122,8 @@ def _clean(value):
 
 
 def _pairs(values) -> list[list[float]]:
+    import numpy as np
+
     return [[float(np.real(v)), float(np.imag(v))] for v in values]
 
 
@@ -116,6 +134,8 @@ def _fmt_pole(v: complex) -> str:
 # --------------------------------------------------------------------------- design
 def design_summary(d) -> dict:
     """The JSON object ``poledrone design --json`` prints."""
+    import numpy as np
+
     out = {
         "kind": d.kind,
         "hover_input": d.linear.u_eq.tolist(),
@@ -138,6 +158,8 @@ def design_summary(d) -> dict:
 
 
 def _print_design(d) -> None:
+    import numpy as np
+
     lin = d.linear
     ol = np.linalg.eigvals(lin.A)
     print(f"controller: {d.kind}")
@@ -213,6 +235,7 @@ def run(
     """Design, simulate the nonlinear closed loop, write the HDF5 file and print the metrics."""
     from .experiment import run_experiment
 
+    _announce_compilation()
     outcome = run_experiment(_load(config, set_), out=out)
     metrics = outcome.metrics.flat()
     if json_out:
@@ -240,6 +263,7 @@ def reproduce(
     """Run the thesis's scenarios and write the claim-by-claim comparison."""
     from .report.reproduce import reproduce as make_report
 
+    _announce_compilation()
     path = make_report(configs_dir=configs, out=out, baseline_dir=baseline)
     print(f"wrote {path}")
 
@@ -267,6 +291,7 @@ def sweep(
     """Sweep config keys over a grid: batched, parallel, resumable; writes metrics.csv."""
     from .sweep.engine import SweepInterrupted, run_sweep
 
+    _announce_compilation()
     try:
         outcome = run_sweep(_load(config, set_), grid=tuple(grid or ()), zip_=zip_, out=out, workers=workers,
                             resume=resume, save_traces=save_traces, rank_by=rank_by, scheduler=scheduler,

@@ -10,7 +10,7 @@ Validation happens once, here; the rest of the library receives the frozen
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any, Literal, Union
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Union
 
 from pydantic import (
     BaseModel,
@@ -23,7 +23,9 @@ from pydantic import (
 )
 
 from ..model.names import INPUT_NAMES, STATE_NAMES
-from ..model.plant import PlantParams
+
+if TYPE_CHECKING:  # model.plant imports numpy; validating a config does not need it
+    from ..model.plant import PlantParams
 
 StateName = Literal[STATE_NAMES]  # type: ignore[valid-type]  # the model's names, one place
 InputName = Literal[INPUT_NAMES]  # type: ignore[valid-type]
@@ -51,6 +53,8 @@ class PlantConfig(Strict):
 
     def params(self) -> PlantParams:
         """The plain parameters the model takes."""
+        from ..model.plant import PlantParams
+
         return PlantParams(mass=self.mass, inertia=tuple(self.inertia), pole_length=self.pole_length,
                            gravity=self.gravity)
 

@@ -2,24 +2,30 @@
 
 The FS-LQR augments the 16 plant states with the state-filter states z_q and the
 input-filter states z_r (25 states for the thesis's weights) and solves the cross-term
-LQR ``J = int x_a' Q_a x_a + 2 x_a' N_a u + u' R_a u dt`` with ``control.lqr``.
-python-control accepts an indefinite cost silently, so the four assumptions of the thesis
-(R_a > 0, Q_bar >= 0, (A_bar, B_a) stabilizable, (A_bar, Q_bar^1/2) detectable) are
-checked first; a failure raises :class:`DesignError` naming the one that fails.
+LQR ``J = int x_a' Q_a x_a + 2 x_a' N_a u + u' R_a u dt`` with scipy's
+``solve_continuous_are``, exactly as ``control.lqr`` does (without slycot); the tests
+check every gain against ``control.lqr``.  The Riccati solver accepts an indefinite cost
+silently, so the four assumptions of the thesis (R_a > 0, Q_bar >= 0, (A_bar, B_a)
+stabilizable, (A_bar, Q_bar^1/2) detectable) are checked first; a failure raises
+:class:`DesignError` naming the one that fails.  The observer's poles are placed by
+:func:`poledrone.control.placement.place`, ``control.place``'s algorithm; python-control
+itself (seconds to import) is not needed to design.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
+from itertools import permutations
+
 import numpy as np
-from scipy.optimize import linear_sum_assignment
+from scipy.linalg import solve_continuous_are
 
 from ..model.analysis import RankReport, controllability, observability, unreachable_unstable_modes
 from ..model.names import INPUT_NAMES, STATE_NAMES
 from ..config.schema import ExperimentConfig, FSLQRConfig, LQRConfig
 from ..model.plant import LinearModel, linearize
+from .placement import place
 from .shaping import FilterBank, filter_bank
 
 
@@ -192,6 +198,22 @@ def _weightless(modes, A_bar, H, names) -> str:
     return ", ".join(ordered) or "the states of that mode"
 
 
+def lqr_gain(A, B, Q, R, N) -> np.ndarray:
+    """The cross-term LQR gain, computed as ``control.lqr(A, B, Q, R, N)`` computes it.
+
+    S solves A'S + SA - (SB + N) R^-1 (B'S + N') + Q = 0 (``solve_continuous_are`` with
+    s=N, e=I) and K = R^-1 (B'S + N').  No checks: see :func:`solve_lqr`.
+
+    Returns
+    -------
+    K : (m, n)
+    """
+    A, B, Q, R, N = (np.array(M, dtype=float, ndmin=2) for M in (A, B, Q, R, N))
+    E = np.eye(A.shape[0])
+    S = solve_continuous_are(A, B, Q, R, s=N, e=E)
+    return np.linalg.solve(R, B.T @ S @ E + N.T)
+
+
 def solve_lqr(A, B, Q, R, N, *, names: tuple[str, ...]) -> np.ndarray:
     """Check the assumptions, solve the cross-term LQR, and verify the closed loop.
 
@@ -201,8 +223,8 @@ def solve_lqr(A, B, Q, R, N, *, names: tuple[str, ...]) -> np.ndarray:
     """
     check_lqr_assumptions(A, B, Q, R, N, names=names)
     try:
-        K, _, _ = control.lqr(A, B, Q, R, N)
-    except Exception as exc:  # python-control / scipy raise several types
+        K = lqr_gain(A, B, Q, R, N)
+    except Exception as exc:  # scipy raises several types
         raise DesignError(f"the Riccati equation has no stabilizing solution ({' '.join(str(exc).split())})") from None
     K = np.asarray(K)
     poles = np.linalg.eigvals(A - B @ K)
@@ -212,20 +234,34 @@ def solve_lqr(A, B, Q, R, N, *, names: tuple[str, ...]) -> np.ndarray:
     return K
 
 
+def match_poles(requested: np.ndarray, achieved: np.ndarray) -> np.ndarray:
+    """``achieved`` reordered to pair with ``requested``: the pairing of least total distance.
+
+    Exhaustive over the n! pairings (n = 4 for the pole observer); ties go to the first
+    pairing in lexicographic order.
+    """
+    cost = np.abs(requested[:, None] - achieved[None, :])
+    rows = np.arange(len(requested))
+    best = min(permutations(range(len(achieved))), key=lambda p: cost[rows, list(p)].sum())
+    return achieved[list(best)]
+
+
 def design_observer(linear: LinearModel, poles: tuple[complex, ...]) -> ObserverDesign:
-    """Place eig(A_p + H C_p) at ``poles``: H = place(A_p^T, -C_p^T, P)^T (thesis 2.3.2)."""
+    """Place eig(A_p + H C_p) at ``poles``: H = place(A_p^T, -C_p^T, P)^T (thesis 2.3.2).
+
+    ``place`` is YT, as in ``control.place``: with two measurements the gain is not unique,
+    and YT picks the one with the best-conditioned closed-loop eigenvectors.
+    """
     A_p, B_p, C_p = linear.pole_model()
     obs = observability(A_p, C_p)
     if not obs.full:
         raise DesignError(f"(A_p, C_p) is not observable: rank {obs.rank} of {obs.n}")
     requested = np.array(poles, complex)
     try:
-        H = np.asarray(control.place(A_p.T, -C_p.T, requested)).T
+        H = place(A_p.T, -C_p.T, requested).T
     except Exception as exc:
         raise DesignError(f"observer pole placement failed ({' '.join(str(exc).split())})") from None
-    achieved = np.linalg.eigvals(A_p + H @ C_p)
-    _, order = linear_sum_assignment(np.abs(requested[:, None] - achieved[None, :]))
-    achieved = achieved[order]
+    achieved = match_poles(requested, np.linalg.eigvals(A_p + H @ C_p))
     return ObserverDesign(A_p=A_p, B_p=B_p, C_p=C_p, H=H, requested_poles=requested,
                           achieved_poles=achieved, observability=obs)
 

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import block_diag
-from scipy.signal import tf2ss
 
 from ..model.names import INPUT_NAMES, STATE_NAMES
 from ..config.schema import (
@@ -74,8 +73,44 @@ def weight_filter(weight, *, name: str) -> Filter:
         return _ss([[-1.0 / pt]], [1.0], [(1.0 - zt / pt) / pt], zt / pt, (f"{name}_lead",))
     if isinstance(weight, TfWeight):
         A, B, C, D = tf2ss(weight.tf.num, weight.tf.den)
-        return _ss(A, B, C, np.asarray(D).item(), tuple(f"{name}_tf{k + 1}" for k in range(A.shape[0])))
+        return _ss(A, B, C, D, tuple(f"{name}_tf{k + 1}" for k in range(A.shape[0])))
     raise TypeError(f"unknown weight {weight!r}")
+
+
+def tf2ss(num, den) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Controllable canonical realization of a proper SISO num(s)/den(s), as ``scipy.signal.tf2ss``.
+
+    The same arithmetic as scipy's (which would import all of ``scipy.signal``): num and den
+    divided by den[0], numerator coefficients <= 1e-14 in magnitude stripped from the front,
+    A = [-den[1:]; I 0], B = e_1, C = num[1:] - num[0] den[1:], D = num[0] (num padded to
+    den's length).  A constant den gives scipy's one zero state (A = B = C = 0).
+
+    Parameters
+    ----------
+    num, den : coefficient lists, highest power first; den[0] != 0, len(num) <= len(den)
+        after stripping
+
+    Returns
+    -------
+    A : (n, n), B : (n, 1), C : (1, n), D : float, with n = max(len(den) - 1, 1)
+    """
+    num = np.atleast_1d(np.asarray(num, dtype=float))
+    den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
+    num, den = num / den[0], den / den[0]
+    lead = 0
+    while lead < num.size - 1 and abs(num[lead]) <= 1e-14:
+        lead += 1
+    num = num[lead:]
+    if num.size > den.size:
+        raise ValueError("Improper transfer function. `num` is longer than `den`.")
+    num = np.concatenate([np.zeros(den.size - num.size), num])
+    if den.size == 1:
+        return np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), float(num[0])
+    n = den.size - 1
+    A = np.vstack([-den[np.newaxis, 1:], np.eye(n - 1, n)])
+    B = np.eye(n, 1)
+    C = num[np.newaxis, 1:] - num[0] * den[np.newaxis, 1:]
+    return A, B, C, float(num[0])
 
 
 @dataclass(frozen=True)

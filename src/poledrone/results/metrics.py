@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..config.schema import CircleReference, ExperimentConfig, SetpointReference
 from ..model.names import IDX
-from ..sim.simulate import SimResult
+
+if TYPE_CHECKING:  # only a type here: reading metric tables need not import numba
+    from ..sim.simulate import SimResult
 
 SETTLING_FRACTION = 0.05  # settling band: 5 % of the initial distance to the set-point
 OBSERVED = ("a", "va", "b", "vb")

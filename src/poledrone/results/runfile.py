@@ -3,7 +3,7 @@
 Layout (netCDF4-compatible, so xarray opens it with ``engine="h5netcdf"``)::
 
     /traces/time                 (N,) s, dimension scale
-    /traces/<signal>             (N,) one per signal, gzip, chunked along time,
+    /traces/<signal>             (N,) one per signal, shuffle + gzip 1, chunked along time,
                                  attrs units, long_name
     /design/A, B, K, A_a, B_a    matrices; closed_loop_poles, observer_* as (n, 2) [re, im]
     /metrics                     attrs: one per metric (nested ones dotted)
@@ -20,9 +20,9 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-import control
 import h5py
 import numpy as np
 import scipy
@@ -37,6 +37,17 @@ from ..model.names import INPUT_LONG_NAMES, INPUT_NAMES, INPUT_UNITS, STATE_LONG
 from ..sim.simulate import ESTIMATE_NAMES, SimResult
 
 CHUNK = 4096
+# byte shuffle + fast gzip: 3.5 MB for the 15-s circle (5.2 MB raw), written in half the
+# time of plain gzip at its default level 4 (4.2 MB)
+COMPRESSION = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
+
+
+def _dist_version(name: str) -> str:
+    """An installed distribution's version without importing it (python-control takes seconds)."""
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return "not installed"
 
 
 def _signals(result: SimResult) -> list[tuple[str, np.ndarray, str, str]]:
@@ -71,7 +82,7 @@ def _write(f: h5py.File, *, config: ExperimentConfig, design: Design, result: Si
     f.attrs["poledrone_version"] = __version__
     f.attrs["numpy_version"] = np.__version__
     f.attrs["scipy_version"] = scipy.__version__
-    f.attrs["control_version"] = control.__version__
+    f.attrs["control_version"] = _dist_version("control")
     f.attrs["seed"] = config.noise.seed
     f.attrs["status"] = result.status
     f.attrs["message"] = result.message
@@ -83,12 +94,12 @@ def _write(f: h5py.File, *, config: ExperimentConfig, design: Design, result: Si
     traces = f.create_group("traces")
     n = result.time.size
     chunks = (max(1, min(n, CHUNK)),)
-    time = traces.create_dataset("time", data=result.time, chunks=chunks, compression="gzip")
+    time = traces.create_dataset("time", data=result.time, chunks=chunks, **COMPRESSION)
     time.attrs["units"] = "s"
     time.attrs["long_name"] = "time"
     time.make_scale("time")
     for name, values, units, long_name in _signals(result):
-        ds = traces.create_dataset(name, data=np.asarray(values, float), chunks=chunks, compression="gzip")
+        ds = traces.create_dataset(name, data=np.asarray(values, float), chunks=chunks, **COMPRESSION)
         ds.attrs["units"] = units
         ds.attrs["long_name"] = long_name
         ds.dims[0].attach_scale(time)

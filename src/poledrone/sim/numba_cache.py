@@ -1,0 +1,107 @@
+"""numba's on-disk cache of the simulation kernels: where it lives, and a note while it is filled.
+
+numba caches a compiled kernel beside its source, in the package's ``__pycache__``
+folders.  When the package is installed read-only (a system site-packages, a container
+image), :func:`use_writable_cache` points ``NUMBA_CACHE_DIR`` at a user cache folder
+instead, before numba is imported (``poledrone.sim`` calls it on import), so the kernels
+are compiled once per user rather than in every process.
+
+A cold cache costs seconds of compilation; :func:`announce_compilation` makes the
+command say so on stderr, once, when numba starts compiling one of poledrone's kernels
+(numba reports a compilation only when its cache had no usable copy).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parent.parent
+# folders of the modules whose functions numba compiles with cache=True
+KERNEL_DIRS = (PACKAGE / "sim", PACKAGE / "model")
+COMPILE_MESSAGE = "compiling the simulation kernels (first run only, about 10 s)..."
+
+
+def _writable(folder: Path) -> bool:
+    """``folder`` is a writable directory, or can be created in one."""
+    probe = folder
+    while not probe.exists():
+        if probe.parent == probe:
+            return False
+        probe = probe.parent
+    return probe.is_dir() and os.access(probe, os.W_OK | os.X_OK)
+
+
+def cache_dir(*, kernel_dirs: Sequence[Path], environ: Mapping[str, str]) -> str | None:
+    """The folder numba should cache in, or None to leave numba's choice alone.
+
+    Parameters
+    ----------
+    kernel_dirs : folders holding the cached kernels' source files
+    environ : the environment (``os.environ``)
+
+    Returns
+    -------
+    None when ``NUMBA_CACHE_DIR`` is already set (the user's choice stands) or when every
+    ``<kernel_dir>/__pycache__`` is writable (numba's default, beside the source); else
+    ``$XDG_CACHE_HOME/poledrone/numba``, by default ``~/.cache/poledrone/numba``.
+    """
+    if environ.get("NUMBA_CACHE_DIR"):
+        return None
+    if all(_writable(Path(d) / "__pycache__") for d in kernel_dirs):
+        return None
+    base = environ.get("XDG_CACHE_HOME") or os.path.join(environ.get("HOME") or os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "poledrone", "numba")
+
+
+def use_writable_cache() -> str | None:
+    """Set ``NUMBA_CACHE_DIR`` if the package's ``__pycache__`` is read-only; returns the folder set."""
+    folder = cache_dir(kernel_dirs=KERNEL_DIRS, environ=os.environ)
+    if folder is not None:
+        os.environ["NUMBA_CACHE_DIR"] = folder
+        numba = sys.modules.get("numba")
+        if numba is not None:  # imported before us: its config has read the environment already
+            numba.config.CACHE_DIR = folder
+    return folder
+
+
+def compile_announcer(stream=None):
+    """A numba event listener printing :data:`COMPILE_MESSAGE` once, at the first compilation
+    of one of poledrone's kernels (``stream`` default: stderr at that moment)."""
+    from numba.core import event
+
+    class CompileAnnouncer(event.Listener):
+        said = False
+
+        def on_start(self, ev) -> None:
+            dispatcher = (ev.data or {}).get("dispatcher")
+            module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
+            if not self.said and module.startswith("poledrone."):
+                self.said = True
+                try:
+                    print(COMPILE_MESSAGE, file=stream or sys.stderr, flush=True)
+                except (OSError, ValueError):  # a closed or broken stderr: compile anyway
+                    pass
+
+        def on_end(self, ev) -> None:
+            pass
+
+    return CompileAnnouncer()
+
+
+_announcer = None
+
+
+def announce_compilation() -> None:
+    """From now on, say on stderr when one of poledrone's kernels compiles (once per process).
+
+    Loading the kernels from numba's cache prints nothing.  Calling it again does nothing.
+    """
+    global _announcer
+    if _announcer is None:
+        from numba.core import event
+
+        _announcer = compile_announcer()
+        event.register("numba:compile", _announcer)

@@ -1,0 +1,158 @@
+"""Start-up: numba's cache folder, the compile notice, and what each command imports."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import numba
+import pytest
+from numba.core import event
+from typer.testing import CliRunner
+
+from conftest import CONFIGS, ROOT
+from poledrone.cli import app
+from poledrone.sim import numba_cache
+from poledrone.sim.numba_cache import COMPILE_MESSAGE, cache_dir, compile_announcer, use_writable_cache
+
+
+# --------------------------------------------------------------------------- the cache folder
+def test_writable_package_keeps_numbas_default(tmp_path):
+    kernels = [tmp_path / "sim", tmp_path / "model"]
+    kernels[0].mkdir()
+    kernels[1].mkdir()
+    (kernels[0] / "__pycache__").mkdir()  # one exists, the other can be created
+    assert cache_dir(kernel_dirs=kernels, environ={"HOME": str(tmp_path)}) is None
+
+
+def test_users_numba_cache_dir_stands(tmp_path):
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    env = {"NUMBA_CACHE_DIR": "/somewhere/else", "HOME": str(tmp_path)}
+    assert cache_dir(kernel_dirs=[blocked / "sim"], environ=env) is None
+
+
+def test_unwritable_package_goes_to_the_user_cache(tmp_path):
+    blocked = tmp_path / "a_file"  # a __pycache__ under a file can never be created
+    blocked.write_text("")
+    home = tmp_path / "home"
+    got = cache_dir(kernel_dirs=[blocked / "sim"], environ={"HOME": str(home)})
+    assert got == str(home / ".cache" / "poledrone" / "numba")
+    xdg = tmp_path / "xdg"
+    got = cache_dir(kernel_dirs=[blocked / "sim"], environ={"HOME": str(home), "XDG_CACHE_HOME": str(xdg)})
+    assert got == str(xdg / "poledrone" / "numba")
+    assert cache_dir(kernel_dirs=[blocked / "sim"], environ={"NUMBA_CACHE_DIR": "", "XDG_CACHE_HOME": str(xdg)}) \
+        == str(xdg / "poledrone" / "numba")  # an empty NUMBA_CACHE_DIR is unset for numba too
+
+
+def test_read_only_pycache_goes_to_the_user_cache(tmp_path, monkeypatch):
+    site = tmp_path / "site-packages" / "poledrone"
+    for d in ("sim", "model"):
+        (site / d / "__pycache__").mkdir(parents=True)
+    read_only = str(site / "model" / "__pycache__")
+    real_access = os.access
+    # the suite may run as root, for whom permission bits do not deny: a read-only mount
+    monkeypatch.setattr(numba_cache.os, "access", lambda p, mode: False if str(p) == read_only else real_access(p, mode))
+    got = cache_dir(kernel_dirs=[site / "sim", site / "model"], environ={"XDG_CACHE_HOME": str(tmp_path / "c")})
+    assert got == str(tmp_path / "c" / "poledrone" / "numba")
+
+
+def test_use_writable_cache_sets_the_environment_and_numbas_config(tmp_path, monkeypatch):
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    monkeypatch.setattr(numba_cache, "KERNEL_DIRS", (blocked / "sim",))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    monkeypatch.setattr(numba.config, "CACHE_DIR", numba.config.CACHE_DIR)  # restored afterwards
+    want = str(tmp_path / "xdg" / "poledrone" / "numba")
+    assert use_writable_cache() == want
+    assert os.environ["NUMBA_CACHE_DIR"] == want
+    assert numba.config.CACHE_DIR == want
+    assert use_writable_cache() is None  # now set: left alone
+
+
+def test_the_installed_package_uses_its_own_pycache_here():
+    # this checkout is writable, so numba's default (beside the source) is kept
+    assert cache_dir(kernel_dirs=numba_cache.KERNEL_DIRS, environ={}) is None
+
+
+# --------------------------------------------------------------------------- the compile notice
+def _function_of_module(module: str):
+    """A fresh function whose ``__module__`` is ``module`` (numba reads it from its globals)."""
+    src = compile("def f(x):\n    return 2.0 * x + 1.0\n", "<test>", "exec")
+    namespace = {"__name__": module}
+    exec(src, namespace)
+    return types.FunctionType(namespace["f"].__code__, namespace, "f")
+
+
+def test_compile_notice_once_and_only_for_poledrone_kernels():
+    out = io.StringIO()
+    with event.install_listener("numba:compile", compile_announcer(out)):
+        assert numba.njit(_function_of_module("someone.else"))(1.0) == 3.0
+        assert out.getvalue() == ""
+        assert numba.njit(_function_of_module("poledrone.sim.fake"))(1.0) == 3.0
+        assert out.getvalue() == COMPILE_MESSAGE + "\n"
+        assert numba.njit(_function_of_module("poledrone.sim.other"))(2.0) == 5.0
+        assert out.getvalue() == COMPILE_MESSAGE + "\n"  # once
+
+
+def test_loaded_kernels_say_nothing():
+    fn = numba.njit(_function_of_module("poledrone.sim.fake2"))
+    fn(1.0)  # compiled before the listener: calling it again compiles nothing
+    out = io.StringIO()
+    with event.install_listener("numba:compile", compile_announcer(out)):
+        assert fn(4.0) == 9.0
+    assert out.getvalue() == ""
+
+
+def test_run_reproduce_and_sweep_turn_the_notice_on(monkeypatch, tmp_path):
+    calls = []
+    monkeypatch.setattr(numba_cache, "announce_compilation", lambda: calls.append(1))
+    r = CliRunner().invoke(app, ["run", str(CONFIGS / "setpoint.yaml"), "--out", str(tmp_path / "r.h5"),
+                                 "--set", "simulation.duration=0.01"])
+    assert r.exit_code == 0, r.output
+    assert calls == [1]
+
+
+# --------------------------------------------------------------------------- what a command imports
+PROBE = """
+import json, sys
+from typer.testing import CliRunner
+from poledrone.cli import app
+r = CliRunner().invoke(app, sys.argv[1:])
+assert r.exit_code == 0, r.output
+print(json.dumps(sorted(sys.modules)))
+"""
+HEAVY = ("numpy", "scipy", "numba", "h5py", "control", "matplotlib", "rich", "dask", "xarray")
+
+
+def _imported(*args) -> set[str]:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
+    out = subprocess.run([sys.executable, "-c", PROBE, *map(str, args)], capture_output=True, text=True,
+                         env=env, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return set(json.loads(out.stdout.splitlines()[-1]))
+
+
+def _tops(modules: set[str]) -> set[str]:
+    return {m for m in modules if m in HEAVY} | {m for m in modules if m.startswith(("scipy.signal", "scipy.optimize"))}
+
+
+def test_validate_imports_no_numerics():
+    assert _tops(_imported("validate", CONFIGS / "circle.yaml")) == set()
+
+
+def test_design_imports_neither_numba_nor_python_control():
+    assert _tops(_imported("design", CONFIGS / "observer_fast.yaml")) == {"numpy", "scipy"}
+
+
+def test_run_imports_neither_python_control_nor_plotting(tmp_path):
+    got = _tops(_imported("run", CONFIGS / "observer_fast.yaml", "--out", tmp_path / "r.h5",
+                          "--set", "simulation.duration=2.5"))
+    assert got == {"numpy", "scipy", "numba", "h5py"}
+    assert Path(tmp_path / "r.h5").is_file()
