@@ -67,15 +67,18 @@ def guarded(fn):
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        from .shell import command_process
+
         try:
-            return fn(*args, **kwargs)
+            with command_process():  # stdout may close under us; SIGTERM is a Ctrl-C
+                return fn(*args, **kwargs)
         except Exit as exc:
             lines, code = exc.lines, exc.code
         except ConfigError as exc:
             lines, code = exc.problems, 2
         except _loaded("poledrone.control.design", "DesignError") as exc:
             lines, code = [f"error: design failed: {exc}"], 1
-        except _loaded("poledrone.sim.simulate", "SimulationError") as exc:
+        except _loaded("poledrone.sim.loop", "SimulationError") as exc:
             lines, code = [f"error: cannot simulate: {exc}"], 1
         except KeyboardInterrupt:
             lines, code = ["interrupted"], 130
@@ -223,6 +226,13 @@ def _print_metrics(metrics: dict) -> None:
         print(f"  {key:<{width}}  {shown}")
 
 
+def _status_line(status: str, message: str) -> str:
+    """``completed 15 s``, not ``completed (completed 15 s)``: the status once."""
+    if message.split(" ", 1)[0] == status.split("_", 1)[0]:
+        return message
+    return f"{status} ({message})" if message else status
+
+
 @app.command()
 @guarded
 def run(
@@ -237,11 +247,21 @@ def run(
 
     _announce_compilation()
     outcome = run_experiment(_load(config, set_), out=out)
+    try:
+        _report_run(outcome, json_out=json_out, plot=plot)
+    except KeyboardInterrupt:  # interrupted after the file was renamed into place: the run is not kept
+        outcome.path.unlink(missing_ok=True)
+        raise
+    if outcome.result.status != "completed":
+        fail(1, f"error: run {outcome.result.status}: {outcome.result.message}")
+
+
+def _report_run(outcome, *, json_out: bool, plot: bool) -> None:
     metrics = outcome.metrics.flat()
     if json_out:
         print(json.dumps(_clean(outcome.metrics.as_dict())))
     else:
-        print(f"{outcome.config.name}: {outcome.result.status} ({outcome.result.message})")
+        print(f"{outcome.config.name}: {_status_line(outcome.result.status, outcome.result.message)}")
         print(f"wrote {outcome.path}")
         _print_metrics(metrics)
     if plot:
@@ -249,8 +269,6 @@ def run(
 
         for path in plot_run(outcome.path, out_dir=outcome.path.parent):
             _err(f"figure {path}")
-    if outcome.result.status != "completed":
-        fail(1, f"error: run {outcome.result.status}: {outcome.result.message}")
 
 
 @app.command()
@@ -274,8 +292,9 @@ def reproduce(
 def sweep(
     config: ConfigArg,
     grid: Annotated[Optional[list[str]], typer.Option(
-        "--grid", help="PATH=VALUES: a comma list (YAML), linspace(a, b, n), logspace(a, b, n) or "
-                       "range(start, stop, step). Repeatable: the Cartesian product.")] = None,
+        "--grid", help="PATH=VALUES: a comma list (YAML), linspace(a, b, n), logspace(a, b, n), "
+                       "range(start, stop, step), uniform(lo, hi, n), normal(mean, std, n), lognormal(median, sigma, n) "
+                       "or truncnormal(mean, std, lo, hi, n). Repeatable: the Cartesian product.")] = None,
     zip_: Annotated[bool, typer.Option("--zip", help="Pair the grids' values instead of their product.")] = False,
     out: Annotated[Optional[Path], typer.Option("--out", help="Output folder (default results/sweeps/<name>/).")] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", help="Local processes (default: all cores).")] = None,
@@ -286,16 +305,21 @@ def sweep(
     scheduler: Annotated[Optional[str], typer.Option(
         "--scheduler", help="tcp://HOST:PORT of a Dask distributed scheduler (needs poledrone[dask]).")] = None,
     batch_size: Annotated[Optional[int], typer.Option("--batch-size", help="Points per worker call (default: auto).")] = None,
+    margins: Annotated[bool, typer.Option("--margins", help="Add each design's delay and motor-lag margins (s) "
+                                                           "to its row: delay_margin_s, motor_lag_margin_s.")] = False,
+    seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the random axes uniform(...), normal(...), "
+                                                               "lognormal(...), truncnormal(...) (default sweep.seed).")] = None,
     set_: SetOpt = None,
 ) -> None:
-    """Sweep config keys over a grid: batched, parallel, resumable; writes metrics.csv."""
-    from .sweep.engine import SweepInterrupted, run_sweep
+    """Sweep config keys over a grid: batched, parallel, resumable; writes metrics.csv (and summary.csv for random axes)."""
+    from .sweep.engine import SweepInterrupted, SweepOptions, run_sweep
 
+    options = SweepOptions(grid=tuple(grid or ()), zip=zip_, out=out, workers=workers, resume=resume,
+                           save_traces=save_traces, rank_by=rank_by, scheduler=scheduler, batch_size=batch_size,
+                           seed=seed, margins=margins)
     _announce_compilation()
     try:
-        outcome = run_sweep(_load(config, set_), grid=tuple(grid or ()), zip_=zip_, out=out, workers=workers,
-                            resume=resume, save_traces=save_traces, rank_by=rank_by, scheduler=scheduler,
-                            batch_size=batch_size)
+        outcome = run_sweep(_load(config, set_), options=options)
     except SweepInterrupted as exc:
         fail(130, str(exc))
     for line in outcome.summary_lines(rank_by=rank_by):
@@ -340,6 +364,8 @@ def plot(
                                                  "in the sweep folder).")] = None,
     fmt: FormatOpt = "png",
     metric: Annotated[Optional[str], typer.Option("--metric", help="Sweep: the metric to chart.")] = None,
+    hist: Annotated[bool, typer.Option("--hist", help="Monte Carlo sweep: histograms of the metrics (--metric: "
+                                                      "only that one) with the summary's percentiles.")] = False,
     x: Annotated[Optional[str], typer.Option("--x", help="Sweep: swept key path on the x axis.")] = None,
     y: Annotated[Optional[str], typer.Option("--y", help="Sweep: a second swept key path (heatmap).")] = None,
     compare_observers: Annotated[bool, typer.Option(
@@ -351,6 +377,7 @@ def plot(
     from .plot.figures import FORMATS, PlotError
     from .plot.run import plot_run
     from .plot.observer import plot_observer_comparison
+    from .plot.histogram import plot_histograms
     from .plot.sweep import plot_sweep
 
     if fmt not in FORMATS:
@@ -367,12 +394,17 @@ def plot(
         elif paths[0].is_dir():
             if not (paths[0] / "metrics.csv").is_file():
                 fail(2, f"error: {paths[0]}: no metrics.csv (not a sweep folder)")
-            if metric is None:
-                fail(2, f"error: {paths[0]} is a sweep folder: give --metric")
-            written = plot_sweep(paths[0], metric=metric, x=x, y=y, out_dir=out, fmt=fmt)
+            if hist:
+                if x or y:
+                    fail(2, "error: --hist draws distributions: --x and --y do not apply")
+                written = plot_histograms(paths[0], metrics=(metric,) if metric else (), out_dir=out, fmt=fmt)
+            elif metric is None:
+                fail(2, f"error: {paths[0]} is a sweep folder: give --metric (or --hist for a Monte Carlo sweep)")
+            else:
+                written = plot_sweep(paths[0], metric=metric, x=x, y=y, out_dir=out, fmt=fmt)
         elif paths[0].suffix == ".h5" or paths[0].is_file():
-            if metric or x or y:
-                fail(2, "error: --metric, --x and --y apply to a sweep folder, not a run file")
+            if metric or x or y or hist:
+                fail(2, "error: --metric, --x, --y and --hist apply to a sweep folder, not a run file")
             written = plot_run(paths[0], out_dir=out, fmt=fmt)
         else:
             fail(2, f"error: {paths[0]}: no such run file or sweep folder")
@@ -401,6 +433,22 @@ def plot_weights(
         _err(f"{cfg.name}: plain LQR has no frequency-shaped weights; drawing the constant Q and R diagonals")
     for path in make_plot(cfg, out_dir=out, fmt=fmt):
         print(f"wrote {path}")
+
+
+def _version(value: bool) -> None:
+    if value:
+        from . import __version__
+
+        print(f"poledrone {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    """poledrone: FS-LQR experiments on a pole-balancing quadcopter (thesis reproduction)."""
 
 
 def main() -> None:

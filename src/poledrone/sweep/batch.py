@@ -16,6 +16,7 @@ to a process pool or a Dask worker.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import json
 import math
 import os
@@ -49,6 +50,7 @@ class Batch:
     tasks: tuple[Task, ...]
     traces_dir: str
     save_traces: str
+    margins: bool = False  # add the design's delay and motor-lag margins to each row
 
 
 def warm() -> None:
@@ -117,10 +119,15 @@ def _on_sigterm(signum, frame) -> None:
     os._exit(128 + signum)
 
 
-def init_worker() -> None:
-    """Pool initializer: leave Ctrl-C to the parent, clean exit on SIGTERM, one BLAS thread, then warm up."""
+def init_worker(parent: int | None = None) -> None:
+    """Pool initializer: leave Ctrl-C to the parent, clean exit on SIGTERM, die with ``parent``
+    (the sweep's pid), one BLAS thread, then warm up."""
+    from .signals import die_with_parent
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and terminates us
     signal.signal(signal.SIGTERM, _on_sigterm)
+    if parent is not None:
+        die_with_parent(parent)  # a sweep killed by SIGTERM or SIGKILL leaves no idle worker behind
     blas_threads(1).__enter__()  # a pool worker keeps it for life
     warm()
 
@@ -157,10 +164,20 @@ def run_batch(batch: Batch) -> list[Row]:
 
     rows: dict[str, Row] = {}
     groups: dict[tuple, list] = {}
+    designs: dict[str, Any] = {}  # points that differ only in the flown plant share one design
+    margins: dict[str, tuple] = {}  # and its margins (--margins)
+    extra: dict[str, tuple] = {}  # task id -> its design's margin cells
     for task in batch.tasks:
         try:
             config = validate(task.config, source=f"sweep point {task.id}")
-            d = design(config)
+            key = design_key(config)
+            if key not in designs:
+                designs[key] = design(config)
+            d = designs[key]
+            if batch.margins:
+                if key not in margins:
+                    margins[key] = _margins(d)
+                extra[task.id] = margins[key]
         except Exception as exc:  # DesignError: the Riccati equation refused; anything else: still this point only
             rows[task.id] = Row(id=task.id, values=task.values, status=DESIGN_FAILED,
                                 error=_error(exc, plain=(DesignError,)))
@@ -174,7 +191,22 @@ def run_batch(batch: Batch) -> list[Row]:
         groups.setdefault(run.batch_key, []).append((task, run))
     for members in groups.values():
         _simulate_group(members, batch, rows)
-    return [rows[t.id] for t in batch.tasks]
+    return [_with(rows[t.id], extra.get(t.id, ())) for t in batch.tasks]
+
+
+def _margins(d) -> tuple[tuple[str, float], ...]:
+    """The design's sweep margins as row cells; NaN where they could not be computed."""
+    from ..control.margins import SWEEP_MARGINS, sweep_margins
+
+    try:
+        return tuple(sweep_margins(d).items())
+    except Exception:  # a margin is information about the point, never a reason to lose its row
+        return tuple((name, math.nan) for name in SWEEP_MARGINS)
+
+
+def _with(row: Row, cells: tuple) -> Row:
+    """``row`` with extra metric cells (the design margins)."""
+    return dataclasses.replace(row, metrics=row.metrics + cells) if cells else row
 
 
 def _simulate_group(members: list, batch: Batch, rows: dict[str, Row]) -> None:
@@ -210,15 +242,22 @@ def _measure(task: Task, run, result, batch: Batch) -> Row:
     except Exception as exc:
         return Row(id=task.id, values=task.values, status=SIMULATION_FAILED,
                    error=f"computing the metrics: {_error(exc)}")
-    error = None
+    error = result.message if result.status != "completed" else None  # why the run stopped
     if batch.save_traces == "all" or (batch.save_traces == "failed" and result.status != "completed"):
         try:
             write_run(Path(batch.traces_dir) / f"{task.id}.h5", config=run.config, design=run.design,
-                      result=result, metrics=metrics)
+                      result=result, metrics=metrics, clean=False)  # the sweep cleaned the folder once
         except Exception as exc:  # the metrics stand; say why the file is missing
-            error = f"trace file not written: {_error(exc)}"
+            missing = f"trace file not written: {_error(exc)}"
+            error = f"{error}; {missing}" if error else missing
     return Row(id=task.id, values=task.values, status=result.status, metrics=tuple(metrics.flat().items()),
                error=error)
+
+
+def design_key(config: ExperimentConfig) -> str:
+    """What :func:`~poledrone.control.design.design` reads: the design plant, controller and observer (JSON)."""
+    parts = (config.model_plant, config.controller, config.observer)
+    return json.dumps([None if m is None else m.model_dump(mode="json") for m in parts], sort_keys=True)
 
 
 def _shape(value: Any) -> Any:
@@ -240,7 +279,7 @@ def _structure(config: ExperimentConfig) -> str:
 
 
 def make_batches(points: Iterable[Point], *, workers: int, batch_size: int | None, traces_dir: Path,
-                 save_traces: str) -> list[Batch]:
+                 save_traces: str, margins: bool = False) -> list[Batch]:
     """Group points by structure and cut each group into batches."""
     groups: dict[str, list[Point]] = {}
     for p in points:
@@ -250,5 +289,5 @@ def make_batches(points: Iterable[Point], *, workers: int, batch_size: int | Non
         size = batch_size or max(1, min(MAX_BATCH, math.ceil(len(members) / (4 * workers))))
         for i in range(0, len(members), size):
             tasks = tuple(Task(id=p.id, values=p.values, config=resolved_dict(p.config)) for p in members[i:i + size])
-            batches.append(Batch(tasks=tasks, traces_dir=str(traces_dir), save_traces=save_traces))
+            batches.append(Batch(tasks=tasks, traces_dir=str(traces_dir), save_traces=save_traces, margins=margins))
     return batches

@@ -1,0 +1,73 @@
+"""Planning a sweep: the validated points and the table's columns, before any folder or process."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+from ..config.loader import ConfigError
+from ..config.schema import ExperimentConfig, SweepConfig
+from ..control.margins import SWEEP_MARGINS
+from ..results.table import columns
+from .grid import Axis, Point, build_points, config_id, expand, make_axes
+
+NOT_METRICS = ("id", "status", "error")
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """The validated points of a sweep and the table they fill.
+
+    Attributes
+    ----------
+    name : sweep name (the base config's)
+    base : base config, ``sweep`` section removed
+    base_id : :func:`poledrone.sweep.grid.config_id` of ``base``
+    axes, zip : the grid
+    seed : the seed random axes were drawn with
+    points : one per distinct point, grid order
+    header : the table's columns
+    """
+
+    name: str
+    base: ExperimentConfig
+    base_id: str
+    axes: tuple[Axis, ...]
+    zip: bool
+    seed: int
+    points: tuple[Point, ...]
+    header: tuple[str, ...]
+
+    @property
+    def monte_carlo(self) -> bool:
+        """Some axis holds random draws: the sweep ends with a summary."""
+        return any(a.drawn for a in self.axes)
+
+    @property
+    def metric_columns(self) -> tuple[str, ...]:
+        """Columns that hold metrics."""
+        swept = {a.key for a in self.axes}
+        return tuple(c for c in self.header if c not in NOT_METRICS and c not in swept)
+
+
+def plan_sweep(config: ExperimentConfig, *, grid: Sequence[str] = (), zip_: bool = False,
+               seed: int | None = None, margins: bool = False) -> SweepPlan:
+    """Expand and validate a sweep: the config's ``sweep`` section plus ``--grid`` options.
+
+    ``seed`` (default ``sweep.seed``) seeds the generator random axes draw from; ``margins``
+    adds the design-margin columns (:data:`~poledrone.control.margins.SWEEP_MARGINS`).
+
+    Raises
+    ------
+    ConfigError : a malformed grid, or any point that does not validate (all listed)
+    """
+    section = config.sweep or SweepConfig()
+    seed = section.seed if seed is None else seed
+    if seed < 0:
+        raise ConfigError([f"--seed must be >= 0 (got {seed})"])
+    axes = make_axes(section.grid, extra=grid, seed=seed)
+    base = config.model_copy(update={"sweep": None})
+    points = build_points(base, expand(axes, zip_=zip_ or section.zip))
+    header = columns([a.key for a in axes], [p.config for p in points], extra=SWEEP_MARGINS if margins else ())
+    return SweepPlan(name=config.name, base=base, base_id=config_id(base), axes=axes,
+                     zip=zip_ or section.zip, seed=seed, points=tuple(points), header=header)
