@@ -223,7 +223,12 @@ def run(
     """Design, simulate the nonlinear closed loop, write the HDF5 file and print the metrics."""
     from .experiment import run_experiment
 
-    outcome = run_experiment(_load(config, set_), out=out)
+    from .config.checks import run_warnings
+
+    cfg = _load(config, set_)
+    for line in run_warnings(cfg):
+        _err(f"warning: {line}")
+    outcome = run_experiment(cfg, out=out)
     try:
         _report_run(outcome, json_out=json_out, plot=plot)
     except KeyboardInterrupt:  # interrupted after the file was renamed into place: the run is not kept

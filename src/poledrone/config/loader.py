@@ -10,6 +10,7 @@ config, so a path may address a field the file leaves at its default; setting a
 from __future__ import annotations
 
 import copy
+import difflib
 import json
 import re
 from dataclasses import dataclass
@@ -58,23 +59,89 @@ class Override:
     text: str
 
 
+MAX_SHOWN = 80  # characters of a value echoed in a message
+MAX_SHOWN_SET = 200  # characters of a --set item (key path and value) echoed in a message
+MAX_NODES = 100_000  # values a YAML document may hold once its aliases are expanded
+
+
+def clip(text: str, limit: int = MAX_SHOWN) -> str:
+    """``text`` cut to ``limit`` characters (an ellipsis and the full length say it was cut)."""
+    return text if len(text) <= limit else f"{text[:limit - 1]}... ({len(text)} characters)"
+
+
 def parse_override(text: str) -> Override:
     """Parse ``key.path=value`` (value as YAML)."""
+    shown = clip(text, MAX_SHOWN_SET)
     if "=" not in text:
-        raise ConfigError([f"--set {text}: expected key.path=value"])
+        raise ConfigError([f"--set {shown}: expected key.path=value"])
     key, raw = text.split("=", 1)
     path = tuple(part for part in key.strip().split("."))
     if not key.strip() or any(not part for part in path):
-        raise ConfigError([f"--set {text}: empty key in path"])
+        raise ConfigError([f"--set {shown}: empty key in path"])
     try:
-        value = _yaml_load(raw) if raw.strip() else None
+        value = _load_bounded(raw, source=f"--set {shown}") if raw.strip() else None
     except yaml.YAMLError as exc:
-        raise ConfigError([f"--set {text}: value is not valid YAML ({_one_line(exc)})"]) from None
+        raise ConfigError([f"--set {shown}: value is not valid YAML ({clip(_one_line(exc))})"]) from None
     return Override(path=path, value=value, text=text)
 
 
 def _one_line(exc: Exception) -> str:
     return " ".join(str(exc).split())
+
+
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    return []
+
+
+def check_expansion(root: yaml.Node | None, *, source: str) -> None:
+    """Refuse a document whose aliases refer to themselves or expand past :data:`MAX_NODES` values.
+
+    An alias is the node it names, so the composed graph is small even when its expansion
+    (what the loader, the line walk and the schema would see) is astronomically large (an
+    "alias bomb"); the expanded size is counted on the graph, each node once.
+    """
+    if root is None:
+        return
+    sizes: dict[int, int] = {}
+    on_path: set[int] = set()
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    while stack:  # iterative post-order: deep documents must not hit the recursion limit
+        node, expanded = stack.pop()
+        key = id(node)
+        if expanded:
+            on_path.discard(key)
+            sizes[key] = min(MAX_NODES + 1, 1 + sum(sizes[id(c)] for c in _children(node)))
+            continue
+        if key in sizes:
+            continue
+        if key in on_path:
+            raise ConfigError([f"{source}:{node.start_mark.line + 1}: a YAML alias refers to a value that "
+                               "contains it (a recursive alias): write the value out"])
+        on_path.add(key)
+        stack.append((node, True))
+        for child in _children(node):
+            if id(child) in on_path:
+                raise ConfigError([f"{source}:{child.start_mark.line + 1}: a YAML alias refers to a value that "
+                                   "contains it (a recursive alias): write the value out"])
+            if id(child) not in sizes:
+                stack.append((child, False))
+    if sizes[id(root)] > MAX_NODES:
+        raise ConfigError([f"{source}: the YAML aliases expand to more than {MAX_NODES} values: "
+                           "refusing to expand them (write the values out)"])
+
+
+def _load_bounded(text: str, *, source: str):
+    """Compose (checking the expansion), then construct the data of one YAML document."""
+    try:
+        node = yaml.compose(text, Loader=_Loader)
+        check_expansion(node, source=source)
+        return _yaml_load(text)
+    except RecursionError:
+        raise ConfigError([f"{source}: the YAML is nested too deeply"]) from None
 
 
 # --------------------------------------------------------------------------- YAML
@@ -105,15 +172,22 @@ def read_yaml(path: Path) -> tuple[dict[str, Any], dict[tuple, int]]:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError([f"{source}: cannot read ({exc.strerror or exc})"]) from None
+    except UnicodeDecodeError as exc:
+        what = " (an HDF5 run file?)" if path.suffix in (".h5", ".hdf5") else ""
+        raise ConfigError([f"{source}: not a UTF-8 text file{what} (byte {exc.start}): "
+                           "a config is a YAML text file"]) from None
     try:
         node = yaml.compose(text, Loader=_Loader)
+        check_expansion(node, source=source)
         data = _yaml_load(text)
+    except RecursionError:
+        raise ConfigError([f"{source}: the YAML is nested too deeply"]) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
-        raise ConfigError([f"{where}: YAML syntax error: {exc.problem or exc}"]) from None
+        raise ConfigError([f"{where}: YAML syntax error: {clip(str(exc.problem or exc))}"]) from None
     except yaml.YAMLError as exc:
-        raise ConfigError([f"{source}: YAML error: {_one_line(exc)}"]) from None
+        raise ConfigError([f"{source}: YAML error: {clip(_one_line(exc))}"]) from None
     lines: dict[tuple, int] = {}
     problems: list[str] = []
     if node is not None:
@@ -161,7 +235,7 @@ def _message(err: dict) -> str:
     kind = err["type"]
     ctx = err.get("ctx", {})
     got = err.get("input")
-    shown = repr(got) if isinstance(got, str) else got
+    shown = clip(repr(got) if isinstance(got, str) else str(got))
     if kind == "greater_than":
         return f"must be > {ctx['gt']} (got {shown})"
     if kind == "greater_than_equal":
@@ -181,17 +255,19 @@ def _message(err: dict) -> str:
         return "required key is missing"
     if kind == "literal_error":
         return f"must be one of {ctx.get('expected')} (got {shown})"
+    if kind == "too_long" and ctx.get("field_type") == "Tuple":
+        return f"needs {ctx.get('max_length')} values (got {ctx.get('actual_length')})"
     if kind in ("too_short", "too_long"):
         return f"needs {'at least' if kind == 'too_short' else 'at most'} {ctx.get('min_length', ctx.get('max_length'))} items (got {ctx.get('actual_length')})"
     if kind == "value_error":
-        return str(err["msg"]).removeprefix("Value error, ")
+        return clip(str(err["msg"]).removeprefix("Value error, "), 4 * MAX_SHOWN)
     if kind == "string_pattern_mismatch":
         return f"must be letters, digits, '_', '.' or '-', starting with a letter or digit (got {shown})"
     if kind == "string_type":
         return f"must be a string (got {shown})"
     if kind == "bool_type":
         return f"must be true or false (got {shown})"
-    return f"{err['msg']} (got {shown})" if got is not None and not isinstance(got, dict) else str(err["msg"])
+    return f"{clip(err['msg'])} (got {shown})" if got is not None and not isinstance(got, dict) else clip(str(err["msg"]))
 
 
 def format_validation_error(
@@ -199,9 +275,9 @@ def format_validation_error(
 ) -> list[str]:
     """One line per pydantic error: ``source:line: key.path: message``."""
     problems = []
-    for err in exc.errors():
+    for err in _explained(exc.errors(), data):
         path = _data_path(tuple(err["loc"]), data)
-        message = _message(err)
+        message = err["message"] if "message" in err else _message(err)
         # a cross-field check names its key relative to the model: "duration: must be ..."
         head, sep, rest = message.partition(": ")
         if sep and err["type"] == "value_error" and _RELATIVE_KEY.match(head):
@@ -223,7 +299,7 @@ def format_validation_error(
                 return k
 
             best = max(reversed(overrides), key=shared)
-            where = f"--set {best.text}"
+            where = f"--set {clip(best.text, MAX_SHOWN_SET)}"
         else:
             probe = path
             while probe and probe not in lines:
@@ -232,6 +308,50 @@ def format_validation_error(
                 where = f"{source}:{lines[probe]}"
         problems.append(f"{where}: {dotted}: {message}")
     return problems
+
+
+def _node_at(data: Any, loc: tuple) -> Any:
+    node = data
+    for part in _data_path(loc, data):
+        node = node[part] if isinstance(node, (dict, list, tuple)) else None
+    return node
+
+
+def _explained(errors: list[dict], data: Any) -> list[dict]:
+    """Rewrite pydantic's errors where its own words mislead.
+
+    - items missing from a fixed-length list (``inertia: [1, 2]``): pydantic reports each
+      index as a "required key"; one line says how many values are needed instead.
+    - an unknown key that is a misspelling of a missing one (``gian`` for ``gain``): one line
+      naming both, instead of "unknown key" plus "required key is missing".
+    """
+    out: list[dict] = []
+    short: dict[tuple, dict] = {}
+    for err in errors:
+        loc = tuple(err["loc"])
+        if err["type"] == "missing" and loc and isinstance(loc[-1], int):
+            node = _node_at(data, loc[:-1])
+            if isinstance(node, (list, tuple)):
+                entry = short.get(loc[:-1])
+                if entry is None:
+                    entry = short[loc[:-1]] = {**err, "loc": loc[:-1], "got": len(node), "need": loc[-1] + 1}
+                    out.append(entry)
+                entry["need"] = max(entry["need"], loc[-1] + 1)
+                entry["message"] = f"needs {entry['need']} values (got {entry['got']})"
+                continue
+        out.append(err)
+    missing = {tuple(e["loc"]): e for e in out if e["type"] == "missing"}
+    for err in out:
+        loc = tuple(err["loc"])
+        if err["type"] != "extra_forbidden" or not loc:
+            continue
+        siblings = [m[-1] for m in missing if m[:-1] == loc[:-1] and isinstance(m[-1], str)]
+        close = difflib.get_close_matches(str(loc[-1]), siblings, n=1, cutoff=0.6)
+        if close:
+            err["message"] = f"unknown key (did you mean {close[0]}? it is required)"
+            del missing[(*loc[:-1], close[0])]
+    kept = {id(e) for e in missing.values()}
+    return [e for e in out if e["type"] != "missing" or id(e) in kept or "message" in e]
 
 
 # --------------------------------------------------------------------------- overrides

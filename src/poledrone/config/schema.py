@@ -32,6 +32,13 @@ MAX_STEPS = 2_000_000  # logged steps per run: 2000 s at 1 ms, ~0.7 GB of traces
 Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 Positive = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0)]
 NonNegative = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0)]
+# Physical bounds (README, "Configuration reference"): wide enough for any multicopter that
+# can balance a pole, narrow enough that every derived number (m g, 1/J, g/L) stays finite.
+MIN_STEPS = 100  # a run needs at least this many steps of dt (fewer: no trajectory to speak of)
+Mass = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=1000)]  # kg
+Inertia = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=100)]  # kg m^2
+Length = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=100)]  # m
+Gravity = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=100)]  # m/s^2
 
 
 class Strict(BaseModel):
@@ -44,10 +51,10 @@ class Strict(BaseModel):
 class PlantConfig(Strict):
     """Physical parameters (defaults: AscTec Hummingbird, Mueller & D'Andrea 2014; docs/model.md)."""
 
-    mass: Positive = 0.5
-    inertia: tuple[Positive, Positive, Positive] = Field((3.2e-3, 3.2e-3, 5.5e-3), strict=False)
-    pole_length: Positive = 1.0
-    gravity: Positive = 9.81
+    mass: Mass = 0.5
+    inertia: tuple[Inertia, Inertia, Inertia] = Field((3.2e-3, 3.2e-3, 5.5e-3), strict=False)
+    pole_length: Length = 1.0
+    gravity: Gravity = 9.81
 
     def params(self) -> PlantParams:
         """The plain parameters the model takes."""
@@ -56,19 +63,21 @@ class PlantConfig(Strict):
 
 
 # --------------------------------------------------------------------------- weights
+# A weight enters the cost squared (|W(jw) x|^2): a negative gain would be its positive twin
+# with the sign silently dropped, so gains and constant weights must be >= 0.
 class ResonatorParams(Strict):
-    gain: Finite
+    gain: NonNegative
     omega: NonNegative
 
 
 class IntegratorParams(Strict):
-    gain: Finite
+    gain: NonNegative
 
 
 class ResonatorIntegratorParams(Strict):
-    gain: Finite
+    gain: NonNegative
     omega: NonNegative
-    integral_gain: Finite
+    integral_gain: NonNegative
 
 
 class TfParams(Strict):
@@ -137,7 +146,7 @@ def _weight_tag(value: Any) -> str | None:
 
 StateWeight = Annotated[
     Union[
-        Annotated[Finite, Tag("number")],
+        Annotated[NonNegative, Tag("number")],
         Annotated[ResonatorWeight, Tag("resonator")],
         Annotated[IntegratorWeight, Tag("integrator")],
         Annotated[ResonatorIntegratorWeight, Tag("resonator_integrator")],
@@ -154,7 +163,7 @@ StateWeight = Annotated[
 ]
 InputWeight = Annotated[
     Union[
-        Annotated[Finite, Tag("number")],
+        Annotated[NonNegative, Tag("number")],
         Annotated[LeadWeight, Tag("lead")],
         Annotated[TfWeight, Tag("tf")],
     ],
@@ -313,6 +322,13 @@ class SetpointReference(Strict):
     kind: Literal["setpoint"]
     position: tuple[Finite, Finite, Finite] = Field((1.0, 1.0, 1.0), strict=False)
 
+    @field_validator("position")
+    @classmethod
+    def _above_ground(cls, position: tuple[float, float, float]) -> tuple[float, float, float]:
+        if position[2] < 0:
+            raise ValueError(f"z must be >= 0: the ground is at z = 0, z points up (got {position[2]})")
+        return position
+
 
 class CircleReference(Strict):
     """x = cx + R sin(w t), y = cy + R cos(w t), z = height (thesis 5.2.2)."""
@@ -320,7 +336,7 @@ class CircleReference(Strict):
     kind: Literal["circle"]
     radius: Positive = 0.5
     omega: NonNegative = 3.0
-    height: Finite = 1.0
+    height: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0)] = 1.0  # m above the ground (z up)
     center: tuple[Finite, Finite] = Field((0.0, 0.0), strict=False)
 
 
@@ -375,6 +391,9 @@ class SimulationConfig(Strict):
         steps = self.duration / self.dt
         if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
             raise ValueError(f"duration: must be a whole number of dt steps (got {self.duration} / {self.dt} = {steps:.6g})")
+        if steps < MIN_STEPS - 1e-6:
+            raise ValueError(f"duration: a run needs at least {MIN_STEPS} steps of dt (got {self.duration} / "
+                             f"{self.dt} = {steps:.6g}): lengthen the run or refine dt")
         if steps > MAX_STEPS:
             raise ValueError(f"duration: at most {MAX_STEPS} steps of dt (got {steps:.3g}); raise dt or shorten the run")
         if self.metrics_from is not None and self.metrics_from >= self.duration:

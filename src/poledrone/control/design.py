@@ -10,6 +10,8 @@ checked first; a failure raises :class:`DesignError` naming the one that fails.
 
 from __future__ import annotations
 
+import warnings
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import control
@@ -25,6 +27,28 @@ from .shaping import FilterBank, filter_bank
 
 class DesignError(Exception):
     """A valid config whose controller or observer cannot be designed (exit code 1)."""
+
+
+R_RTOL = 1e-12  # R_a counts as singular below this eigenvalue ratio
+POLE_RTOL = 1e-6  # achieved observer poles this close (relative) to the requested ones are placed
+
+
+@contextmanager
+def _quiet_numerics(what: str):
+    """Run third-party numerics without leaking their warnings; a numeric failure is a DesignError.
+
+    Yields the list of the warnings' first lines, for the caller to judge (placement
+    warnings of python-control, for instance, are about robustness, not accuracy).
+    """
+    caught: list[str] = []
+    with warnings.catch_warnings(record=True) as record, np.errstate(all="ignore"):
+        warnings.simplefilter("always")
+        try:
+            yield caught
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            raise DesignError(f"{what} failed numerically ({' '.join(str(exc).split())[:200]})") from None
+        finally:
+            caught.extend(str(w.message).splitlines()[0] for w in record if str(w.message))
 
 
 @dataclass(frozen=True)
@@ -139,12 +163,8 @@ def augment(linear: LinearModel, bank: FilterBank) -> tuple[np.ndarray, ...]:
 def check_lqr_assumptions(A, B, Q, R, N, *, names: tuple[str, ...]) -> None:
     """Raise DesignError naming the first failed assumption of the cross-term LQR."""
     r_eigs = np.linalg.eigvalsh(R)
-    if r_eigs.min() <= 1e-12 * max(1.0, r_eigs.max()):
-        bad = [INPUT_NAMES[i] for i in range(R.shape[0]) if R[i, i] <= 1e-12 * max(1.0, r_eigs.max())]
-        raise DesignError(
-            f"R_a is not positive definite (min eigenvalue {r_eigs.min():.3g}): the weight on "
-            f"{', '.join(bad) or 'an input'} has no high-frequency gain"
-        )
+    if r_eigs.min() <= R_RTOL * max(1.0, r_eigs.max()):
+        raise DesignError(_r_a_problem(R, r_eigs))
     R_inv = np.linalg.inv(R)
     Q_bar = Q - N @ R_inv @ N.T
     Q_bar = 0.5 * (Q_bar + Q_bar.T)
@@ -162,6 +182,25 @@ def check_lqr_assumptions(A, B, Q, R, N, *, names: tuple[str, ...]) -> None:
             f"(A_bar, Q_bar^1/2) is not detectable: mode(s) {_fmt_modes(bad)} carry no cost "
             f"(give a nonzero weight to {_weightless(bad, A_bar, H, names)})"
         )
+
+
+def _r_a_problem(R: np.ndarray, r_eigs: np.ndarray) -> str:
+    """Why R_a is not positive definite: inputs without weight, or weights negligible next to another's."""
+    diag = np.diag(R)
+    scale = max(1.0, float(r_eigs.max()))
+    zero = [INPUT_NAMES[i] for i in range(R.shape[0]) if diag[i] <= 0.0]
+    if zero or r_eigs.max() <= 0.0:
+        return (f"R_a is not positive definite (min eigenvalue {r_eigs.min():.3g}): the weight on "
+                f"{', '.join(zero) or 'an input'} has no high-frequency gain")
+    small = [INPUT_NAMES[i] for i in range(R.shape[0]) if diag[i] <= R_RTOL * scale]
+    big = [INPUT_NAMES[i] for i in range(R.shape[0]) if diag[i] > R_RTOL * scale]
+    if small and big:
+        ratio = float(diag[[INPUT_NAMES.index(n) for n in small]].min() / diag.max())
+        return (f"R_a is numerically singular (its diagonal spans a ratio of {ratio:.3g}, below {R_RTOL:g}): "
+                f"the high-frequency weight on {', '.join(big)} dwarfs that on {', '.join(small)}; "
+                "bring the input weights within 1e6 of each other")
+    return (f"R_a is not positive definite (eigenvalues {r_eigs.min():.3g} to {r_eigs.max():.3g}, "
+            f"ratio below {R_RTOL:g}): the input weights' high-frequency gains are too small")
 
 
 def _distinct(modes: list[complex]) -> list[complex]:
@@ -201,7 +240,10 @@ def solve_lqr(A, B, Q, R, N, *, names: tuple[str, ...]) -> np.ndarray:
     """
     check_lqr_assumptions(A, B, Q, R, N, names=names)
     try:
-        K, _, _ = control.lqr(A, B, Q, R, N)
+        with _quiet_numerics("the Riccati equation"):
+            K, _, _ = control.lqr(A, B, Q, R, N)
+    except DesignError:
+        raise
     except Exception as exc:  # python-control / scipy raise several types
         raise DesignError(f"the Riccati equation has no stabilizing solution ({' '.join(str(exc).split())})") from None
     K = np.asarray(K)
@@ -220,19 +262,32 @@ def design_observer(linear: LinearModel, poles: tuple[complex, ...]) -> Observer
         raise DesignError(f"(A_p, C_p) is not observable: rank {obs.rank} of {obs.n}")
     requested = np.array(poles, complex)
     try:
-        H = np.asarray(control.place(A_p.T, -C_p.T, requested)).T
+        with _quiet_numerics("observer pole placement") as caught:
+            H = np.asarray(control.place(A_p.T, -C_p.T, requested)).T
+            achieved = np.linalg.eigvals(A_p + H @ C_p)
+    except DesignError:
+        raise
     except Exception as exc:
         raise DesignError(f"observer pole placement failed ({' '.join(str(exc).split())})") from None
-    achieved = np.linalg.eigvals(A_p + H @ C_p)
+    if not (np.all(np.isfinite(H)) and np.all(np.isfinite(achieved))):
+        raise DesignError("observer pole placement failed (the gain H is not finite)")
     _, order = linear_sum_assignment(np.abs(requested[:, None] - achieved[None, :]))
     achieved = achieved[order]
+    miss = float(np.max(np.abs(achieved - requested) / np.maximum(1.0, np.abs(requested))))
+    if miss > POLE_RTOL:  # a warning of python-control's (if any) is the reason; else it stays silent
+        why = f" (python-control: {caught[0]})" if caught else ""
+        raise DesignError(f"observer poles could not be placed: achieved poles differ from the requested ones "
+                          f"by {miss:.3g} (relative){why}")
     return ObserverDesign(A_p=A_p, B_p=B_p, C_p=C_p, H=H, requested_poles=requested,
                           achieved_poles=achieved, observability=obs)
 
 
 def design(config: ExperimentConfig) -> Design:
     """Design the configured controller and observer on ``config.model_plant``."""
-    linear = linearize(config.model_plant.params())
+    with _quiet_numerics("the hover linearization"):
+        linear = linearize(config.model_plant.params())
+    if not (np.all(np.isfinite(linear.A)) and np.all(np.isfinite(linear.B))):
+        raise DesignError("the hover linearization is not finite for these plant parameters")
     ctrl = config.controller
     plant_report = controllability(linear.A, linear.B)
     if isinstance(ctrl, FSLQRConfig):

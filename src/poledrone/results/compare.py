@@ -25,7 +25,7 @@ from typing import Any
 import yaml
 
 from ..config.schema import ExperimentConfig
-from ..config.loader import ConfigError
+from ..config.loader import ConfigError, clip
 
 DIRECTIONS = ("lower", "higher", "closer_to_zero", "equal", "info")
 TOLERANCE_KEYS = ("atol", "rtol", "direction")
@@ -83,38 +83,43 @@ def _is_pattern(key: str) -> bool:
     return any(ch in key for ch in "*?[")
 
 
-def _check_entry(entry: Any, where: str) -> dict[str, Any]:
+def _entry_problems(entry: Any, where: str) -> list[str]:
+    """Every problem of one tolerance entry (none: it is valid)."""
     if not isinstance(entry, dict):
-        raise CompareError([f"{where}: expected a mapping of atol, rtol, direction"])
+        return [f"{where}: expected a mapping of atol, rtol, direction"]
     problems = []
     for key, value in entry.items():
         if key not in TOLERANCE_KEYS:
             problems.append(f"{where}.{key}: unknown key (use {', '.join(TOLERANCE_KEYS)})")
         elif key == "direction" and value not in DIRECTIONS:
-            problems.append(f"{where}.direction: must be one of {', '.join(DIRECTIONS)} (got {value!r})")
+            problems.append(f"{where}.direction: must be one of {', '.join(DIRECTIONS)} (got {clip(repr(value))})")
         elif key != "direction" and (isinstance(value, bool) or not isinstance(value, (int, float))
                                      or not math.isfinite(value) or value < 0):
-            problems.append(f"{where}.{key}: must be a number >= 0 (got {value!r})")
-    if problems:
-        raise CompareError(problems)
-    return dict(entry)
+            problems.append(f"{where}.{key}: must be a number >= 0 (got {clip(repr(value))})")
+    return problems
 
 
 def _parse_tolerances(text: str, source: str) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """The ``default`` and ``metrics`` entries of a tolerances file; every problem reported at once."""
     try:
         data = yaml.safe_load(text) or {}
     except yaml.YAMLError as exc:
-        raise CompareError([f"{source}: not valid YAML ({' '.join(str(exc).split())})"]) from None
+        raise CompareError([f"{source}: not valid YAML ({clip(' '.join(str(exc).split()))})"]) from None
     if not isinstance(data, dict):
         raise CompareError([f"{source}: expected a mapping with 'default' and 'metrics'"])
-    unknown = [k for k in data if k not in ("default", "metrics")]
-    if unknown:
-        raise CompareError([f"{source}: {k}: unknown key (use default, metrics)" for k in unknown])
-    default = _check_entry(data.get("default", {}), f"{source}: default")
+    problems = [f"{source}: {clip(str(k))}: unknown key (use default, metrics)" for k in data
+                if k not in ("default", "metrics")]
+    default = data.get("default", {})
+    problems += _entry_problems(default, f"{source}: default")
     metrics = data.get("metrics", {}) or {}
     if not isinstance(metrics, dict):
-        raise CompareError([f"{source}: metrics: expected a mapping of metric name to tolerance"])
-    return default, {str(k): _check_entry(v, f"{source}: metrics.{k}") for k, v in metrics.items()}
+        problems.append(f"{source}: metrics: expected a mapping of metric name to tolerance")
+        metrics = {}
+    for k, v in metrics.items():
+        problems += _entry_problems(v, f"{source}: metrics.{clip(str(k))}")
+    if problems:
+        raise CompareError(problems)
+    return dict(default), {str(k): dict(v) for k, v in metrics.items()}
 
 
 def load_tolerances(path: str | Path | None = None) -> Tolerances:
@@ -134,6 +139,8 @@ def load_tolerances(path: str | Path | None = None) -> Tolerances:
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise CompareError([f"--tolerances {path}: cannot read ({exc.strerror or exc})"]) from None
+        except UnicodeDecodeError:
+            raise CompareError([f"--tolerances {path}: not a UTF-8 text file"]) from None
         user_default, user_metrics = _parse_tolerances(text, str(path))
         default = {**default, **user_default}
         layers.insert(0, user_metrics)  # for_metric layers them: the user's entries (exact or pattern) win

@@ -3,7 +3,8 @@
 Whole run: peak angles, tilt, pole tilt, thrust and torque extremes, control energy,
 status and end time.  Evaluation window ``[simulation.window_start, end]``: position
 error; circle radius and phase lag; set-point final error, settling time, overshoot;
-observer estimation error.  A window that the run never reached gives NaN.
+observer estimation error.  A window that the run never reached (it stopped before
+``window_start``) gives NaN for every windowed metric, the set-point ones included.
 """
 
 from __future__ import annotations
@@ -139,10 +140,11 @@ def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
             100.0 * max(0.0, float(np.max((pos[:, k] - target[k]) * np.sign(step[k])))) / abs(step[k])
             for k in range(3) if abs(step[k]) > 1e-12
         ]
+        reached = bool(w_err.size)  # a run that stopped before the window has no set-point metrics
         fields.update(
-            final_position_error_m=float(err_norm[-1]) if t.size else nan,
-            settling_time_s=settle,
-            overshoot_pct=float(max(over)) if over else 0.0,
+            final_position_error_m=float(err_norm[-1]) if reached else nan,
+            settling_time_s=settle if reached else nan,
+            overshoot_pct=(float(max(over)) if over else 0.0) if reached else nan,
         )
     if result.estimates is not None:
         fields["observer_rms_error"] = {

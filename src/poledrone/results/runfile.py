@@ -37,6 +37,7 @@ import yaml
 from .. import __version__
 from ..config.schema import ExperimentConfig
 from ..control.design import Design
+from ..config.checks import run_warnings
 from ..config.loader import resolved_dict
 from .atomic import finish, make_temporary, remove_dead_temporaries
 from .metrics import Metrics
@@ -87,6 +88,7 @@ def _write(f: h5py.File, *, config: ExperimentConfig, design: Design, result: Si
     f.attrs["rk4_step_s"] = result.step
     f.attrs["fastest_mode_rad_s"] = result.fastest_mode
     f.attrs["wall_time_s"] = result.wall_time
+    f.attrs["warnings"] = json.dumps(list(run_warnings(config)))
     traces = f.create_group("traces")
     n = result.time.size
     chunks = (max(1, min(n, CHUNK)),)

@@ -56,7 +56,7 @@ def warm() -> None:
     from ..control.design import design
     from ..sim.simulate import simulate
 
-    config = ExperimentConfig(simulation=SimulationConfig(duration=0.002, dt=0.001))
+    config = ExperimentConfig(simulation=SimulationConfig(duration=0.1, dt=0.001))
     simulate(config, design(config))
 
 
