@@ -2,7 +2,7 @@
 # x_ref = 0.5 sin(3 t), y_ref = 0.5 cos(3 t), z_ref = 1 m, from hover at the origin.
 # Every omitted field takes the thesis's value: resonator 500/(s^2 + 9) on x and y,
 # integrator 20/s on z, constant weights elsewhere, lead (0.03 s + 1)/(0.0015 s + 1) on
-# every input; plant m = 0.5 kg, J = diag(3.2e-3, 3.2e-3, 5.5e-3), L = 1 m (SPEC §3).
+# every input; plant m = 0.5 kg, J = diag(3.2e-3, 3.2e-3, 5.5e-3), L = 1 m (docs/model.md).
 name: circle
 controller:
   kind: fslqr

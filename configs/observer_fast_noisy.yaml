@@ -1,6 +1,6 @@
 # As observer_fast.yaml, with measurement noise on a and b (thesis section 5.1.2).
 # "Noise power 0.0001" is Simulink's band-limited white noise: a PSD height, so each
-# held sample has variance psd / sample_time (SPEC §3).  The thesis does not give the
+# held sample has variance psd / sample_time (docs/model.md).  The thesis does not give the
 # block's sample time; we take 10 ms (std 0.1 m).  The noise reaches only the observer.
 name: observer_fast_noisy
 controller:

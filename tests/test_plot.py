@@ -312,3 +312,24 @@ def test_a_whole_section_swept_is_a_swept_key(tmp_path):
     figs = sweep_figures(folder, metric="rms_position_error_m", x="reference")
     ax = next(iter(figs.values())).axes[0]
     assert ax.get_xlabel().startswith("reference")
+
+
+def test_torque_panel_is_clipped_past_the_initial_spike_and_says_so(runs):
+    from poledrone.plot.run import TORQUE_PERCENTILE, TORQUE_SKIP_S
+
+    fig = run_figures(runs["circle"], topics=["inputs"])["inputs"]
+    ax = _axis_with(fig, "tau_x")
+    t = _by_gid(ax, "tau_x").get_xdata()
+    taus = [np.abs(_by_gid(ax, n).get_ydata()) for n in ("tau_x", "tau_y", "tau_z")]
+    late = np.concatenate([q[t >= TORQUE_SKIP_S] for q in taus])
+    limit = 1.2 * np.percentile(late, TORQUE_PERCENTILE)
+    np.testing.assert_allclose(ax.get_ylim(), (-limit, limit), rtol=1e-12)
+    assert max(q.max() for q in taus) > 2 * limit  # the spike is off the panel ...
+    assert [x.get_gid() for x in ax.texts] == ["torque_clip"]  # ... and the figure says so
+
+
+def test_plot_weights_defaults_to_the_runs_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(app, ["plot-weights", str(Path(__file__).parents[1] / "configs" / "circle.yaml")])
+    assert r.exit_code == 0, r.output
+    assert r.stdout.startswith("wrote results/runs/") and not (tmp_path / "results" / "figures").exists()

@@ -384,7 +384,7 @@ def plot(
 @guarded
 def plot_weights(
     config: ConfigArg,
-    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("results/figures"),
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("results/runs"),
     fmt: FormatOpt = "png",
     set_: SetOpt = None,
 ) -> None:

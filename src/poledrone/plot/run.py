@@ -251,8 +251,40 @@ def _fig_inputs(run: RunData):
     for k, name in enumerate(("tau_x", "tau_y", "tau_z")):
         draw_line(ax_q, t, s[name], gid=name, color=f"C{k + 1}", label=name.replace("tau_", "τ_"))
     _time_axis(ax_q, run, ylabel="torque [N m]")
+    limit = torque_limit(t, [s[n] for n in ("tau_x", "tau_y", "tau_z")])
+    if limit is not None:
+        ax_q.set_ylim(-limit, limit)
+        ax_q.text(0.99, 0.02, f"y range clipped to ±{limit:.3g} N m (the {TORQUE_PERCENTILE:g}th percentile of |τ| "
+                  f"after {1000 * TORQUE_SKIP_S:g} ms, x 1.2); peak |τ| {_peak_abs(s):.3g} N m",
+                  transform=ax_q.transAxes, ha="right", va="bottom", fontsize="x-small", gid="torque_clip")
     _title(fig, run, "inputs", "thrust and torques")
     return fig
+
+
+TORQUE_SKIP_S = 0.02  # the lead filters' kick at t = 0 lasts a few ms
+TORQUE_PERCENTILE = 99.5
+
+
+def _peak_abs(s: dict) -> float:
+    return float(max(np.max(np.abs(s[n])) for n in ("tau_x", "tau_y", "tau_z")))
+
+
+def torque_limit(t: np.ndarray, torques: list[np.ndarray]) -> float | None:
+    """A symmetric y limit for the torque panel, or None to keep matplotlib's.
+
+    The lead filters on the inputs answer the step of the initial error with a spike of a few
+    milliseconds that dwarfs the rest of the flight; the panel is clipped to 1.2 times the
+    99.5th percentile of |tau| after the first 20 ms when the spike is more than twice that.
+    """
+    late = t >= TORQUE_SKIP_S
+    if t.size == 0 or np.count_nonzero(late) < 10:
+        return None
+    mags = np.abs(np.concatenate([np.asarray(q)[late] for q in torques]))
+    body = 1.2 * float(np.percentile(mags, TORQUE_PERCENTILE))
+    peak = float(max(np.max(np.abs(q)) for q in torques))
+    if not (np.isfinite(body) and body > 0) or peak <= 2 * body:
+        return None
+    return body
 
 
 OBS_UNITS = {"a": "m", "va": "m/s", "b": "m", "vb": "m/s"}
