@@ -153,3 +153,30 @@ def test_out_pointing_at_a_folder_names_the_folder(tmp_path):
                                  "--out", str(tmp_path)])
     assert r.exit_code == 2
     assert r.stderr.splitlines() == [f"error: {tmp_path}: is a folder: give the run file's path (e.g. DIR/NAME.h5)"]
+
+
+SWALLOWED = """
+import signal, sys
+import poledrone.experiment as experiment
+original = experiment.simulate
+def simulate(*args, **kw):  # a Ctrl-C that lands in third-party cleanup code, which swallows it
+    try:
+        signal.raise_signal(signal.SIGINT)
+    except KeyboardInterrupt:
+        pass
+    return original(*args, **kw)
+experiment.simulate = simulate
+sys.argv = ["poledrone", *sys.argv[1:]]
+from poledrone.cli import main
+main()
+"""
+
+
+def test_a_ctrl_c_swallowed_by_a_library_still_interrupts_the_run(tmp_path):
+    out = tmp_path / "runs" / "r.h5"
+    proc = subprocess.run([sys.executable, "-c", SWALLOWED, "run", str(CONFIGS / "circle.yaml"),
+                           "--set", "simulation.duration=0.5", "--out", str(out)],
+                          capture_output=True, text=True, cwd=tmp_path, env=_env(), timeout=300)
+    assert proc.returncode == 130, (proc.stdout, proc.stderr)
+    assert proc.stderr.splitlines() == ["interrupted"] and not out.exists()
+    assert list(out.parent.iterdir()) == []

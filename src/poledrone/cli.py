@@ -228,9 +228,13 @@ def run(
     cfg = _load(config, set_)
     for line in run_warnings(cfg):
         _err(f"warning: {line}")
+    from .shell import check_interrupted
+
     outcome = run_experiment(cfg, out=out)
     try:
+        check_interrupted()  # a Ctrl-C that a library swallowed on the way still interrupts the run
         _report_run(outcome, json_out=json_out, plot=plot)
+        check_interrupted()
     except KeyboardInterrupt:  # interrupted after the file was renamed into place: the run is not kept
         outcome.path.unlink(missing_ok=True)
         raise

@@ -70,25 +70,45 @@ def _discard(stream) -> None:
         os.close(null)
 
 
+# The signals that came during the current command.  Process state by nature (a signal handler
+# has nowhere else to write); reset by each command_process.
+_SEEN: list[int] = []
+
+
 def _interrupt(signum, frame) -> None:
+    _SEEN.append(signum)
     raise KeyboardInterrupt
+
+
+def check_interrupted() -> None:
+    """Raise KeyboardInterrupt if Ctrl-C or SIGTERM came during this command.
+
+    A third-party ``__del__`` or weakref callback that the interrupt happened to land in
+    swallows the KeyboardInterrupt ("Exception ignored in ..."); the record here does not.
+    """
+    if _SEEN:
+        raise KeyboardInterrupt
 
 
 @contextmanager
 def command_process() -> Iterator[None]:
-    """Inside: stdout survives its reader leaving, and SIGTERM is a Ctrl-C (main thread only)."""
+    """Inside: stdout survives its reader leaving; SIGINT and SIGTERM are recorded and raise
+    KeyboardInterrupt (main thread only), and one swallowed on the way is raised at the end."""
     saved_stdout = sys.stdout
     if not isinstance(sys.stdout, QuietOnClose):
         sys.stdout = QuietOnClose(sys.stdout)
     main = threading.current_thread() is threading.main_thread()
-    saved_term = signal.signal(signal.SIGTERM, _interrupt) if main else None
+    saved = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
+    _SEEN.clear()
     try:
         yield
+        check_interrupted()
     finally:
         try:
             sys.stdout.flush()
         except OSError:
             pass
         sys.stdout = saved_stdout
-        if main:
-            signal.signal(signal.SIGTERM, saved_term if saved_term is not None else signal.SIG_DFL)
+        for s, handler in saved.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        _SEEN.clear()

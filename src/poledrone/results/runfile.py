@@ -126,11 +126,13 @@ def _write(f: h5py.File, *, config: ExperimentConfig, design: Design, result: Si
 def _signals_held():
     """Hold SIGINT and SIGTERM inside the block; yields the list of the signals that came.
 
-    Only where Ctrl-C is Python's own KeyboardInterrupt (the main thread of a command); a
-    sweep's pool worker, whose parent handles Ctrl-C, keeps its own handlers.
+    Only where Ctrl-C raises in Python (the main thread of a command); a sweep's pool
+    worker, which ignores Ctrl-C (its parent handles it) and unwinds on SIGTERM, keeps its
+    own handlers.  A held signal is passed on to the handler it was held from when the
+    block ends (which raises KeyboardInterrupt, and records it for the command).
     """
     if (threading.current_thread() is not threading.main_thread()
-            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+            or not callable(signal.getsignal(signal.SIGINT))):
         yield []
         return
     came: list[int] = []
@@ -142,6 +144,11 @@ def _signals_held():
     finally:
         for s, handler in saved.items():
             signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+    for signum in came[:1]:
+        handler = saved.get(signum)
+        if callable(handler):
+            handler(signum, None)  # e.g. the command's handler: records the interrupt and raises
+        raise KeyboardInterrupt
 
 
 def write_run(path: str | Path, *, config: ExperimentConfig, design: Design, result: SimResult, metrics: Metrics,
@@ -166,11 +173,9 @@ def write_run(path: str | Path, *, config: ExperimentConfig, design: Design, res
         remove_dead_temporaries(path.parent)
     tmp = make_temporary(path)
     try:
-        with _signals_held() as came:
+        with _signals_held():  # a signal that came is raised (KeyboardInterrupt) as the block ends
             with h5py.File(tmp, "w", track_order=True) as f:
                 _write(f, config=config, design=design, result=result, metrics=metrics)
-        if came:
-            raise KeyboardInterrupt
         finish(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
