@@ -207,6 +207,9 @@ def test_suspicious_runs_warn_on_stderr_and_in_the_file(tmp_path):
     assert r.stderr.strip().splitlines() == [f"warning: {w}" for w in expected]
     with h5py.File(out) as f:
         assert json.loads(f.attrs["warnings"]) == expected
+    r = invoke("validate", CONFIGS / "circle.yaml", "--set", "simulation.duration=5", "--set", "simulation.dt=0.05",
+               "--set", "simulation.metrics_from=4.5")
+    assert r.exit_code == 0 and r.stderr.strip().splitlines() == [f"warning: {w}" for w in expected]
     r = invoke("run", CONFIGS / "circle.yaml", "--set", "simulation.duration=1", "--out", out)
     assert r.exit_code == 0 and r.stderr == ""
     with h5py.File(out) as f:

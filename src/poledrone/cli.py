@@ -189,7 +189,11 @@ def validate(
     """Check a config without designing."""
     import yaml
 
+    from .config.checks import run_warnings
+
     cfg = _load(config, set_)
+    for line in run_warnings(cfg):
+        _err(f"warning: {line}")
     if show:
         print(yaml.safe_dump(resolved_dict(cfg), sort_keys=False), end="")
     else:
