@@ -171,3 +171,20 @@ def test_sweep_yaml_has_the_tables_mode(tmp_path):
         os.umask(old)
     mode = lambda name: (tmp_path / name).stat().st_mode & 0o777  # noqa: E731
     assert mode("sweep.yaml") == mode("metrics.csv") == 0o644
+
+
+def test_a_sweep_removes_the_dead_temporary_trace_files_of_a_killed_one(tmp_path):
+    from poledrone.results import atomic
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    pid = int(dead.stdout)  # a process that has ended
+    out = tmp_path / "s"
+    out.mkdir()
+    stale = out / f".abc.h5.{atomic._HOST}-{pid}.x1y2.tmp"
+    foreign = out / f".abc.h5.otherhost-{pid}.x1y2.tmp"  # another machine's file on a shared folder
+    old_style = out / ".abc.h5.x1y2.tmp"  # no process named: cannot be proven dead
+    for p in (stale, foreign, old_style):
+        p.touch()
+    run_sweep(short(duration=0.2), options=SweepOptions(grid=("plant.mass=0.5",), out=out, workers=1),
+              reporter=Quiet())
+    assert not stale.exists() and foreign.exists() and old_style.exists()

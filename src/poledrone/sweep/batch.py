@@ -109,7 +109,7 @@ _in_batch = False  # a pool worker inside run_batch (see _on_sigterm)
 def _on_sigterm(signum, frame) -> None:
     """SIGTERM in a pool worker (the parent stops the pool): unwind a running batch, then exit.
 
-    Raising :class:`SystemExit` lets ``io.write_run`` delete its partial ``.<id>.h5.*.tmp``
+    Raising :class:`SystemExit` lets ``results.runfile.write_run`` delete its partial ``.<id>.h5.*.tmp``
     file; :func:`run_batch_in_worker` then ends the process.  An idle worker exits at once.
     """
     if _in_batch:
