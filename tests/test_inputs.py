@@ -40,11 +40,11 @@ def _alias_bomb(levels: int) -> str:
 
 
 def test_an_alias_bomb_is_refused_without_expanding_it(tmp_path, monkeypatch):
-    import poledrone.config.loader as loader
+    import poledrone.config.yamlfile as yamlfile
 
     walked = []
-    original = loader._walk
-    monkeypatch.setattr(loader, "_walk", lambda *a: (walked.append(1), original(*a)))
+    original = yamlfile._walk
+    monkeypatch.setattr(yamlfile, "_walk", lambda *a: (walked.append(1), original(*a)))
     path = write(tmp_path, _alias_bomb(6))  # 9^7 = 4.8 million values once expanded
     with pytest.raises(ConfigError) as err:
         load_config(path)

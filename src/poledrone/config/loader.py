@@ -1,7 +1,8 @@
 """Load an :class:`~poledrone.config.ExperimentConfig` from YAML, with ``--set`` overrides.
 
 Every problem becomes one line ``FILE:LINE: key.path: message`` (a :class:`ConfigError`
-carries them all).  Duplicate keys are errors (PyYAML would keep the last silently).
+carries them all).  Reading the YAML (line numbers, duplicate keys, bounded aliases) is
+:mod:`poledrone.config.yamlfile`.
 ``--set key.path=value`` parses ``value`` as YAML and applies it to the *resolved*
 config, so a path may address a field the file leaves at its default; setting a
 ``kind`` to a different value starts that section afresh from its defaults.
@@ -21,33 +22,12 @@ import yaml
 from pydantic import ValidationError
 
 from .schema import ExperimentConfig
+from .errors import MAX_SHOWN, MAX_SHOWN_SET, ConfigError, one_line, clip
+from .yamlfile import MAX_NODES, check_expansion, load_bounded, read_yaml
 
-
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads ``1e-3`` (no dot) as a float, as YAML 1.2 does."""
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-    |[-+]?\.(?:inf|Inf|INF)
-    |\.(?:nan|NaN|NAN))$""", re.X),
-    list("-+0123456789."),
-)
-
-
-def _yaml_load(text: str):
-    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
-
-
-class ConfigError(Exception):
-    """A config that cannot be used; ``problems`` holds one line per problem."""
-
-    def __init__(self, problems: list[str]):
-        super().__init__("\n".join(problems))
-        self.problems = problems
+__all__ = ["MAX_NODES", "MAX_SHOWN", "ConfigError", "Override", "apply_override", "check_expansion", "clip",
+           "config_from_dict", "format_value", "load_config", "parse_override", "read_yaml", "resolved_dict",
+           "validate", "with_overrides"]
 
 
 @dataclass(frozen=True)
@@ -57,16 +37,6 @@ class Override:
     path: tuple[str, ...]
     value: Any
     text: str
-
-
-MAX_SHOWN = 80  # characters of a value echoed in a message
-MAX_SHOWN_SET = 200  # characters of a --set item (key path and value) echoed in a message
-MAX_NODES = 100_000  # values a YAML document may hold once its aliases are expanded
-
-
-def clip(text: str, limit: int = MAX_SHOWN) -> str:
-    """``text`` cut to ``limit`` characters (an ellipsis and the full length say it was cut)."""
-    return text if len(text) <= limit else f"{text[:limit - 1]}... ({len(text)} characters)"
 
 
 def parse_override(text: str) -> Override:
@@ -79,129 +49,12 @@ def parse_override(text: str) -> Override:
     if not key.strip() or any(not part for part in path):
         raise ConfigError([f"--set {shown}: empty key in path"])
     try:
-        value = _load_bounded(raw, source=f"--set {shown}") if raw.strip() else None
+        value = load_bounded(raw, source=f"--set {shown}") if raw.strip() else None
     except yaml.YAMLError as exc:
-        raise ConfigError([f"--set {shown}: value is not valid YAML ({clip(_one_line(exc))})"]) from None
+        raise ConfigError([f"--set {shown}: value is not valid YAML ({clip(one_line(exc))})"]) from None
     return Override(path=path, value=value, text=text)
 
 
-def _one_line(exc: Exception) -> str:
-    return " ".join(str(exc).split())
-
-
-def _children(node: yaml.Node) -> list[yaml.Node]:
-    if isinstance(node, yaml.MappingNode):
-        return [n for pair in node.value for n in pair]
-    if isinstance(node, yaml.SequenceNode):
-        return list(node.value)
-    return []
-
-
-def check_expansion(root: yaml.Node | None, *, source: str) -> None:
-    """Refuse a document whose aliases refer to themselves or expand past :data:`MAX_NODES` values.
-
-    An alias is the node it names, so the composed graph is small even when its expansion
-    (what the loader, the line walk and the schema would see) is astronomically large (an
-    "alias bomb"); the expanded size is counted on the graph, each node once.
-    """
-    if root is None:
-        return
-    sizes: dict[int, int] = {}
-    on_path: set[int] = set()
-    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
-    while stack:  # iterative post-order: deep documents must not hit the recursion limit
-        node, expanded = stack.pop()
-        key = id(node)
-        if expanded:
-            on_path.discard(key)
-            sizes[key] = min(MAX_NODES + 1, 1 + sum(sizes[id(c)] for c in _children(node)))
-            continue
-        if key in sizes:
-            continue
-        if key in on_path:
-            raise ConfigError([f"{source}:{node.start_mark.line + 1}: a YAML alias refers to a value that "
-                               "contains it (a recursive alias): write the value out"])
-        on_path.add(key)
-        stack.append((node, True))
-        for child in _children(node):
-            if id(child) in on_path:
-                raise ConfigError([f"{source}:{child.start_mark.line + 1}: a YAML alias refers to a value that "
-                                   "contains it (a recursive alias): write the value out"])
-            if id(child) not in sizes:
-                stack.append((child, False))
-    if sizes[id(root)] > MAX_NODES:
-        raise ConfigError([f"{source}: the YAML aliases expand to more than {MAX_NODES} values: "
-                           "refusing to expand them (write the values out)"])
-
-
-def _load_bounded(text: str, *, source: str):
-    """Compose (checking the expansion), then construct the data of one YAML document."""
-    try:
-        node = yaml.compose(text, Loader=_Loader)
-        check_expansion(node, source=source)
-        return _yaml_load(text)
-    except RecursionError:
-        raise ConfigError([f"{source}: the YAML is nested too deeply"]) from None
-
-
-# --------------------------------------------------------------------------- YAML
-def _walk(node: yaml.Node, path: tuple, lines: dict, source: str, problems: list[str]) -> None:
-    lines.setdefault(path, node.start_mark.line + 1)
-    if isinstance(node, yaml.MappingNode):
-        seen: dict[Any, int] = {}
-        for key_node, value_node in node.value:
-            key = key_node.value if isinstance(key_node, yaml.ScalarNode) else str(key_node)
-            line = key_node.start_mark.line + 1
-            if key in seen:
-                dotted = ".".join(str(p) for p in (*path, key))
-                problems.append(f"{source}:{line}: {dotted}: duplicate key (first at line {seen[key]})")
-                continue
-            seen[key] = line
-            lines[(*path, key)] = line
-            _walk(value_node, (*path, key), lines, source, problems)
-    elif isinstance(node, yaml.SequenceNode):
-        for i, item in enumerate(node.value):
-            lines[(*path, i)] = item.start_mark.line + 1
-            _walk(item, (*path, i), lines, source, problems)
-
-
-def read_yaml(path: Path) -> tuple[dict[str, Any], dict[tuple, int]]:
-    """Read a YAML mapping and the line of every key path; raise ConfigError on any problem."""
-    source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError([f"{source}: cannot read ({exc.strerror or exc})"]) from None
-    except UnicodeDecodeError as exc:
-        what = " (an HDF5 run file?)" if path.suffix in (".h5", ".hdf5") else ""
-        raise ConfigError([f"{source}: not a UTF-8 text file{what} (byte {exc.start}): "
-                           "a config is a YAML text file"]) from None
-    try:
-        node = yaml.compose(text, Loader=_Loader)
-        check_expansion(node, source=source)
-        data = _yaml_load(text)
-    except RecursionError:
-        raise ConfigError([f"{source}: the YAML is nested too deeply"]) from None
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
-        raise ConfigError([f"{where}: YAML syntax error: {clip(str(exc.problem or exc))}"]) from None
-    except yaml.YAMLError as exc:
-        raise ConfigError([f"{source}: YAML error: {clip(_one_line(exc))}"]) from None
-    lines: dict[tuple, int] = {}
-    problems: list[str] = []
-    if node is not None:
-        _walk(node, (), lines, source, problems)
-    if problems:
-        raise ConfigError(problems)
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError([f"{source}:1: the file must hold a mapping of config keys"])
-    return data, lines
-
-
-# --------------------------------------------------------------------------- errors
 def _data_path(loc: tuple, data: Any) -> tuple:
     """Drop pydantic's union tags from an error location by walking the data."""
     path: list = []
