@@ -130,6 +130,22 @@ def test_extreme_but_valid_plants_never_end_as_internal_errors(override):
     assert r.exit_code in (0, 1), r.output  # designed, or one 'error: design failed' line
 
 
+@pytest.mark.parametrize("override, matrix", [
+    ("controller.state_weights.vx=1e300", "Q_a"),
+    ("controller.state_weights.x={resonator: {gain: 1e300, omega: 1e300}}", "A_a"),
+    ("controller.state_weights.x={tf: {num: [1e300], den: [1, 1e-300]}}", "Q_a"),
+])
+def test_weights_too_large_to_square_are_a_design_failure_not_an_internal_error(override, matrix):
+    r = invoke("run", CONFIGS / "circle.yaml", "--set", override, "--set", "simulation.duration=0.5")
+    assert r.exit_code == 1 and r.stderr.startswith(f"error: design failed: {matrix} is not finite: "), r.output
+
+
+def test_an_error_line_is_never_longer_than_500_characters():
+    r = invoke("run", CONFIGS / "circle.yaml", "--set", "simulation.initial_state.wx=1e300",
+               "--set", "simulation.duration=0.5")
+    assert r.exit_code == 1 and r.stderr.startswith("error: ") and max(map(len, r.stderr.splitlines())) <= 530
+
+
 # --------------------------------------------------------------------------- messages
 @pytest.mark.parametrize("text, line", [
     ("plant:\n  inertia: [3.2e-3, 3.2e-3]\n", "c.yaml:2: plant.inertia: needs 3 values (got 2)"),

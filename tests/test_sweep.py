@@ -239,12 +239,12 @@ def test_design_failed_row_and_the_sweep_goes_on(tmp_path):
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_any_error_of_a_point_is_a_row_and_the_sweep_goes_on(tmp_path):
-    # weights up to 1e300: the Riccati solver meets infs (a ValueError, not a DesignError)
+    # weights up to 1e300: squared, they overflow the cost (a design failure named, not a crash)
     outcome = sweep(short(duration=0.2), tmp_path / "s", grid=["controller.state_weights.vx=logspace(0, 300, 7)"])
     rows = table(tmp_path / "s")
     assert len(rows) == 7 and outcome.counts()["completed"] >= 1
     errors = [r["error"] for r in rows.values() if r["status"] == "design_failed"]
-    assert any(e.startswith("ValueError: ") for e in errors), errors
+    assert any(e.startswith("Q_a is not finite: ") for e in errors), errors
 
 
 def test_prepare_simulate_metrics_and_trace_errors_are_rows(tmp_path, monkeypatch):

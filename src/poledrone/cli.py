@@ -35,6 +35,9 @@ SetOpt = Annotated[
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 
 
+MAX_LINE = 500  # characters of one error line (values inside are cut shorter where they are formatted)
+
+
 class Exit(Exception):
     """Stop a command with an exit code after printing ``lines`` on stderr."""
 
@@ -85,7 +88,7 @@ def guarded(fn):
         except Exception as exc:  # a bug: still one line, never a traceback
             lines, code = [f"internal error: {type(exc).__name__}: {' '.join(str(exc).split())}"], 1
         for line in lines:
-            _err(line)
+            _err(line if len(line) <= MAX_LINE else f"{line[:MAX_LINE - 1]}... ({len(line)} characters)")
         raise typer.Exit(code)
 
     return wrapper

@@ -238,7 +238,8 @@ def solve_lqr(A, B, Q, R, N, *, names: tuple[str, ...]) -> np.ndarray:
     -------
     K : (m, n) gain for u = -K x
     """
-    check_lqr_assumptions(A, B, Q, R, N, names=names)
+    with _quiet_numerics("checking the LQR assumptions"):
+        check_lqr_assumptions(A, B, Q, R, N, names=names)
     try:
         with _quiet_numerics("the Riccati equation"):
             K, _, _ = control.lqr(A, B, Q, R, N)
@@ -282,6 +283,14 @@ def design_observer(linear: LinearModel, poles: tuple[complex, ...]) -> Observer
                           achieved_poles=achieved, observability=obs)
 
 
+def _check_finite(**matrices: np.ndarray) -> None:
+    """DesignError naming the first matrix with an infinity or NaN (a weight too large to square)."""
+    for label, M in matrices.items():
+        if not np.all(np.isfinite(M)):
+            raise DesignError(f"{label} is not finite: a weight or filter coefficient is too large for double "
+                              "precision (weights enter the cost squared; keep them below about 1e150)")
+
+
 def design(config: ExperimentConfig) -> Design:
     """Design the configured controller and observer on ``config.model_plant``."""
     with _quiet_numerics("the hover linearization"):
@@ -291,9 +300,11 @@ def design(config: ExperimentConfig) -> Design:
     ctrl = config.controller
     plant_report = controllability(linear.A, linear.B)
     if isinstance(ctrl, FSLQRConfig):
-        bank = filter_bank(state_weights=ctrl.state_weights, input_weights=ctrl.input_weights)
-        A_a, B_a, Q_a, R_a, N_a = augment(linear, bank)
+        with _quiet_numerics("building the weight filters"):
+            bank = filter_bank(state_weights=ctrl.state_weights, input_weights=ctrl.input_weights)
+            A_a, B_a, Q_a, R_a, N_a = augment(linear, bank)
         names = STATE_NAMES + bank.q_names + bank.r_names
+        _check_finite(A_a=A_a, B_a=B_a, Q_a=Q_a, R_a=R_a, N_a=N_a)
         aug_report = controllability(A_a, B_a)
     elif isinstance(ctrl, LQRConfig):
         bank = None
@@ -305,6 +316,7 @@ def design(config: ExperimentConfig) -> Design:
         aug_report = plant_report
     else:  # pragma: no cover - the config union has two members
         raise DesignError(f"unknown controller kind {ctrl.kind!r}")
+    _check_finite(Q_a=Q_a, R_a=R_a)
     K = solve_lqr(A_a, B_a, Q_a, R_a, N_a, names=names)
     observer = design_observer(linear, config.observer.pole_values()) if config.observer else None
     return Design(
