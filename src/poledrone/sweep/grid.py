@@ -30,6 +30,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from ..config.schema import ExperimentConfig
+from ..config.errors import MAX_SHOWN_SET, clip
 from ..config.loader import ConfigError, Override, format_value, apply_override, parse_override, resolved_dict, validate
 
 ID_LENGTH = 12
@@ -165,7 +166,9 @@ def parse_values(text: str, *, where: str = "") -> list[Any]:
     try:  # the YAML rules of --set (1e-3 is a number)
         values = parse_override(f"values=[{text}]").value
     except ConfigError as exc:
-        detail = exc.problems[0].split(": ", 1)[-1].removeprefix("value is not valid YAML (").removesuffix(")")
+        problem = exc.problems[0]
+        detail = problem[problem.index("]: ") + 3:] if "]: " in problem else problem.split(": ", 1)[-1]
+        detail = detail.removeprefix("value is not valid YAML (").removesuffix(")")
         raise ConfigError([f"{where}: values are not a valid YAML list ({detail})"]) from None
     if len(values) > MAX_VALUES:
         raise _too_many(where, len(values))
@@ -174,11 +177,12 @@ def parse_values(text: str, *, where: str = "") -> list[Any]:
 
 def parse_grid_option(text: str) -> tuple[str, list[Any]]:
     """Parse one ``--grid PATH=VALUES`` option into (dotted path, values)."""
+    shown = f"--grid {clip(text, MAX_SHOWN_SET)}"
     if "=" not in text:
-        raise ConfigError([f"--grid {text}: expected PATH=VALUES"])
+        raise ConfigError([f"{shown}: expected PATH=VALUES"])
     key, raw = text.split("=", 1)
     key = key.strip()
-    return _check_key(key, f"--grid {text}"), parse_values(raw, where=f"--grid {text}")
+    return _check_key(key, shown), parse_values(raw, where=shown)
 
 
 def _check_key(key: str, where: str) -> str:
