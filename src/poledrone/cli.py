@@ -61,9 +61,8 @@ def guarded(fn):
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         from .control.design import DesignError
-        from .sim.simulate import SimulationError
-
         from .shell import command_process
+        from .sim.simulate import SimulationError
 
         try:
             with command_process():  # stdout may close under us; SIGTERM is a Ctrl-C
@@ -228,15 +227,13 @@ def run(
     set_: SetOpt = None,
 ) -> None:
     """Design, simulate the nonlinear closed loop, write the HDF5 file and print the metrics."""
-    from .experiment import run_experiment
-
     from .config.checks import run_warnings
+    from .experiment import run_experiment
+    from .shell import check_interrupted
 
     cfg = _load(config, set_)
     for line in run_warnings(cfg):
         _err(f"warning: {line}")
-    from .shell import check_interrupted
-
     outcome = run_experiment(cfg, out=out)
     try:
         check_interrupted()  # a Ctrl-C that a library swallowed on the way still interrupts the run
