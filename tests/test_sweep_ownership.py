@@ -188,3 +188,20 @@ def test_a_sweep_removes_the_dead_temporary_trace_files_of_a_killed_one(tmp_path
     run_sweep(short(duration=0.2), options=SweepOptions(grid=("plant.mass=0.5",), out=out, workers=1),
               reporter=Quiet())
     assert not stale.exists() and foreign.exists() and old_style.exists()
+
+
+def test_sweep_options_are_checked_once_and_frozen():
+    import dataclasses
+
+    import pytest
+
+    from poledrone.config.loader import ConfigError
+
+    with pytest.raises(ConfigError) as err:
+        SweepOptions(workers=0, batch_size=0, save_traces="some")
+    assert err.value.problems == ["--save-traces must be one of none, failed, all (got 'some')",
+                                  "--workers must be >= 1 (got 0)", "--batch-size must be >= 1 (got 0)"]
+    options = SweepOptions(grid=["plant.mass=0.5"], out="x")
+    assert options.grid == ("plant.mass=0.5",) and options.out == Path("x")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        options.workers = 2
