@@ -114,7 +114,7 @@ def test_run_reproduce_and_sweep_turn_the_notice_on(monkeypatch, tmp_path):
     calls = []
     monkeypatch.setattr(numba_cache, "announce_compilation", lambda: calls.append(1))
     r = CliRunner().invoke(app, ["run", str(CONFIGS / "setpoint.yaml"), "--out", str(tmp_path / "r.h5"),
-                                 "--set", "simulation.duration=0.01"])
+                                 "--set", "simulation.duration=0.1"])
     assert r.exit_code == 0, r.output
     assert calls == [1]
 

@@ -34,6 +34,9 @@ SetOpt = Annotated[
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 
 
+MAX_LINE = 500  # characters of one error line (values inside are cut shorter where they are formatted)
+
+
 class Exit(Exception):
     """Stop a command with an exit code after printing ``lines`` on stderr."""
 
@@ -92,7 +95,7 @@ def guarded(fn):
         except Exception as exc:  # a bug: still one line, never a traceback
             lines, code = [f"internal error: {type(exc).__name__}: {' '.join(str(exc).split())}"], 1
         for line in lines:
-            _err(line)
+            _err(line if len(line) <= MAX_LINE else f"{line[:MAX_LINE - 1]}... ({len(line)} characters)")
         raise typer.Exit(code)
 
     return wrapper
@@ -211,7 +214,11 @@ def validate(
     """Check a config without designing."""
     import yaml
 
+    from .config.checks import run_warnings
+
     cfg = _load(config, set_)
+    for line in run_warnings(cfg):
+        _err(f"warning: {line}")
     if show:
         print(yaml.safe_dump(resolved_dict(cfg), sort_keys=False), end="")
     else:
@@ -243,12 +250,19 @@ def run(
     set_: SetOpt = None,
 ) -> None:
     """Design, simulate the nonlinear closed loop, write the HDF5 file and print the metrics."""
+    from .config.checks import run_warnings
     from .experiment import run_experiment
+    from .shell import check_interrupted
 
+    cfg = _load(config, set_)
+    for line in run_warnings(cfg):
+        _err(f"warning: {line}")
     _announce_compilation()
-    outcome = run_experiment(_load(config, set_), out=out)
+    outcome = run_experiment(cfg, out=out)
     try:
+        check_interrupted()  # a Ctrl-C that a library swallowed on the way still interrupts the run
         _report_run(outcome, json_out=json_out, plot=plot)
+        check_interrupted()
     except KeyboardInterrupt:  # interrupted after the file was renamed into place: the run is not kept
         outcome.path.unlink(missing_ok=True)
         raise
@@ -451,7 +465,7 @@ def plot(
 @guarded
 def plot_weights(
     config: ConfigArg,
-    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("results/figures"),
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("results/runs"),
     fmt: FormatOpt = "png",
     set_: SetOpt = None,
 ) -> None:

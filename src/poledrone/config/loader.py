@@ -1,7 +1,8 @@
 """Load an :class:`~poledrone.config.ExperimentConfig` from YAML, with ``--set`` overrides.
 
 Every problem becomes one line ``FILE:LINE: key.path: message`` (a :class:`ConfigError`
-carries them all).  Duplicate keys are errors (PyYAML would keep the last silently).
+carries them all).  Reading the YAML (line numbers, duplicate keys, bounded aliases) is
+:mod:`poledrone.config.yamlfile`.
 ``--set key.path=value`` parses ``value`` as YAML and applies it to the *resolved*
 config, so a path may address a field the file leaves at its default; setting a
 ``kind`` to a different value starts that section afresh from its defaults.
@@ -10,6 +11,7 @@ config, so a path may address a field the file leaves at its default; setting a
 from __future__ import annotations
 
 import copy
+import difflib
 import json
 import re
 from dataclasses import dataclass
@@ -20,33 +22,12 @@ import yaml
 from pydantic import ValidationError
 
 from .schema import ExperimentConfig
+from .errors import MAX_SHOWN, MAX_SHOWN_SET, ConfigError, one_line, clip
+from .yamlfile import MAX_NODES, check_expansion, load_bounded, read_yaml
 
-
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads ``1e-3`` (no dot) as a float, as YAML 1.2 does."""
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-    |[-+]?\.(?:inf|Inf|INF)
-    |\.(?:nan|NaN|NAN))$""", re.X),
-    list("-+0123456789."),
-)
-
-
-def _yaml_load(text: str):
-    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
-
-
-class ConfigError(Exception):
-    """A config that cannot be used; ``problems`` holds one line per problem."""
-
-    def __init__(self, problems: list[str]):
-        super().__init__("\n".join(problems))
-        self.problems = problems
+__all__ = ["MAX_NODES", "MAX_SHOWN", "ConfigError", "Override", "apply_override", "check_expansion", "clip",
+           "config_from_dict", "format_value", "load_config", "parse_override", "read_yaml", "resolved_dict",
+           "validate", "with_overrides"]
 
 
 @dataclass(frozen=True)
@@ -60,74 +41,20 @@ class Override:
 
 def parse_override(text: str) -> Override:
     """Parse ``key.path=value`` (value as YAML)."""
+    shown = clip(text, MAX_SHOWN_SET)
     if "=" not in text:
-        raise ConfigError([f"--set {text}: expected key.path=value"])
+        raise ConfigError([f"--set {shown}: expected key.path=value"])
     key, raw = text.split("=", 1)
     path = tuple(part for part in key.strip().split("."))
     if not key.strip() or any(not part for part in path):
-        raise ConfigError([f"--set {text}: empty key in path"])
+        raise ConfigError([f"--set {shown}: empty key in path"])
     try:
-        value = _yaml_load(raw) if raw.strip() else None
+        value = load_bounded(raw, source=f"--set {shown}") if raw.strip() else None
     except yaml.YAMLError as exc:
-        raise ConfigError([f"--set {text}: value is not valid YAML ({_one_line(exc)})"]) from None
+        raise ConfigError([f"--set {shown}: value is not valid YAML ({clip(one_line(exc))})"]) from None
     return Override(path=path, value=value, text=text)
 
 
-def _one_line(exc: Exception) -> str:
-    return " ".join(str(exc).split())
-
-
-# --------------------------------------------------------------------------- YAML
-def _walk(node: yaml.Node, path: tuple, lines: dict, source: str, problems: list[str]) -> None:
-    lines.setdefault(path, node.start_mark.line + 1)
-    if isinstance(node, yaml.MappingNode):
-        seen: dict[Any, int] = {}
-        for key_node, value_node in node.value:
-            key = key_node.value if isinstance(key_node, yaml.ScalarNode) else str(key_node)
-            line = key_node.start_mark.line + 1
-            if key in seen:
-                dotted = ".".join(str(p) for p in (*path, key))
-                problems.append(f"{source}:{line}: {dotted}: duplicate key (first at line {seen[key]})")
-                continue
-            seen[key] = line
-            lines[(*path, key)] = line
-            _walk(value_node, (*path, key), lines, source, problems)
-    elif isinstance(node, yaml.SequenceNode):
-        for i, item in enumerate(node.value):
-            lines[(*path, i)] = item.start_mark.line + 1
-            _walk(item, (*path, i), lines, source, problems)
-
-
-def read_yaml(path: Path) -> tuple[dict[str, Any], dict[tuple, int]]:
-    """Read a YAML mapping and the line of every key path; raise ConfigError on any problem."""
-    source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError([f"{source}: cannot read ({exc.strerror or exc})"]) from None
-    try:
-        node = yaml.compose(text, Loader=_Loader)
-        data = _yaml_load(text)
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
-        raise ConfigError([f"{where}: YAML syntax error: {exc.problem or exc}"]) from None
-    except yaml.YAMLError as exc:
-        raise ConfigError([f"{source}: YAML error: {_one_line(exc)}"]) from None
-    lines: dict[tuple, int] = {}
-    problems: list[str] = []
-    if node is not None:
-        _walk(node, (), lines, source, problems)
-    if problems:
-        raise ConfigError(problems)
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError([f"{source}:1: the file must hold a mapping of config keys"])
-    return data, lines
-
-
-# --------------------------------------------------------------------------- errors
 def _data_path(loc: tuple, data: Any) -> tuple:
     """Drop pydantic's union tags from an error location by walking the data."""
     path: list = []
@@ -161,7 +88,7 @@ def _message(err: dict) -> str:
     kind = err["type"]
     ctx = err.get("ctx", {})
     got = err.get("input")
-    shown = repr(got) if isinstance(got, str) else got
+    shown = clip(repr(got) if isinstance(got, str) else str(got))
     if kind == "greater_than":
         return f"must be > {ctx['gt']} (got {shown})"
     if kind == "greater_than_equal":
@@ -181,17 +108,19 @@ def _message(err: dict) -> str:
         return "required key is missing"
     if kind == "literal_error":
         return f"must be one of {ctx.get('expected')} (got {shown})"
+    if kind == "too_long" and ctx.get("field_type") == "Tuple":
+        return f"needs {ctx.get('max_length')} values (got {ctx.get('actual_length')})"
     if kind in ("too_short", "too_long"):
         return f"needs {'at least' if kind == 'too_short' else 'at most'} {ctx.get('min_length', ctx.get('max_length'))} items (got {ctx.get('actual_length')})"
     if kind == "value_error":
-        return str(err["msg"]).removeprefix("Value error, ")
+        return clip(str(err["msg"]).removeprefix("Value error, "), 4 * MAX_SHOWN)
     if kind == "string_pattern_mismatch":
         return f"must be letters, digits, '_', '.' or '-', starting with a letter or digit (got {shown})"
     if kind == "string_type":
         return f"must be a string (got {shown})"
     if kind == "bool_type":
         return f"must be true or false (got {shown})"
-    return f"{err['msg']} (got {shown})" if got is not None and not isinstance(got, dict) else str(err["msg"])
+    return f"{clip(err['msg'])} (got {shown})" if got is not None and not isinstance(got, dict) else clip(str(err["msg"]))
 
 
 def format_validation_error(
@@ -199,9 +128,9 @@ def format_validation_error(
 ) -> list[str]:
     """One line per pydantic error: ``source:line: key.path: message``."""
     problems = []
-    for err in exc.errors():
+    for err in _explained(exc.errors(), data):
         path = _data_path(tuple(err["loc"]), data)
-        message = _message(err)
+        message = err["message"] if "message" in err else _message(err)
         # a cross-field check names its key relative to the model: "duration: must be ..."
         head, sep, rest = message.partition(": ")
         if sep and err["type"] == "value_error" and _RELATIVE_KEY.match(head):
@@ -223,7 +152,7 @@ def format_validation_error(
                 return k
 
             best = max(reversed(overrides), key=shared)
-            where = f"--set {best.text}"
+            where = f"--set {clip(best.text, MAX_SHOWN_SET)}"
         else:
             probe = path
             while probe and probe not in lines:
@@ -232,6 +161,50 @@ def format_validation_error(
                 where = f"{source}:{lines[probe]}"
         problems.append(f"{where}: {dotted}: {message}")
     return problems
+
+
+def _node_at(data: Any, loc: tuple) -> Any:
+    node = data
+    for part in _data_path(loc, data):
+        node = node[part] if isinstance(node, (dict, list, tuple)) else None
+    return node
+
+
+def _explained(errors: list[dict], data: Any) -> list[dict]:
+    """Rewrite pydantic's errors where its own words mislead.
+
+    - items missing from a fixed-length list (``inertia: [1, 2]``): pydantic reports each
+      index as a "required key"; one line says how many values are needed instead.
+    - an unknown key that is a misspelling of a missing one (``gian`` for ``gain``): one line
+      naming both, instead of "unknown key" plus "required key is missing".
+    """
+    out: list[dict] = []
+    short: dict[tuple, dict] = {}
+    for err in errors:
+        loc = tuple(err["loc"])
+        if err["type"] == "missing" and loc and isinstance(loc[-1], int):
+            node = _node_at(data, loc[:-1])
+            if isinstance(node, (list, tuple)):
+                entry = short.get(loc[:-1])
+                if entry is None:
+                    entry = short[loc[:-1]] = {**err, "loc": loc[:-1], "got": len(node), "need": loc[-1] + 1}
+                    out.append(entry)
+                entry["need"] = max(entry["need"], loc[-1] + 1)
+                entry["message"] = f"needs {entry['need']} values (got {entry['got']})"
+                continue
+        out.append(err)
+    missing = {tuple(e["loc"]): e for e in out if e["type"] == "missing"}
+    for err in out:
+        loc = tuple(err["loc"])
+        if err["type"] != "extra_forbidden" or not loc:
+            continue
+        siblings = [m[-1] for m in missing if m[:-1] == loc[:-1] and isinstance(m[-1], str)]
+        close = difflib.get_close_matches(str(loc[-1]), siblings, n=1, cutoff=0.6)
+        if close:
+            err["message"] = f"unknown key (did you mean {close[0]}? it is required)"
+            del missing[(*loc[:-1], close[0])]
+    kept = {id(e) for e in missing.values()}
+    return [e for e in out if e["type"] != "missing" or id(e) in kept or "message" in e]
 
 
 # --------------------------------------------------------------------------- overrides
