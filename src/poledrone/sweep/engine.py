@@ -31,7 +31,7 @@ from ..config.schema import ExperimentConfig
 from ..results.atomic import remove_dead_temporaries
 from ..results.table import Row, Table, read_rows
 from .batch import blas_threads, make_batches
-from .folder import SPEC_NAME, TABLE_NAME, Folder, merged_grid, owned_folder, prepare_folder, write_spec
+from .folder import SWEEP_YAML, TABLE_NAME, Folder, merged_grid, owned_folder, prepare_folder, write_spec
 from .options import DEFAULT_RANK, TRACE_MODES, SweepError, SweepOptions
 from .plan import NOT_METRICS, SweepPlan, plan_sweep
 from .summary import SUMMARY_NAME, MonteCarloSummary, summarize, write_summary
@@ -40,7 +40,7 @@ from .runners import WorkerDied, start_runner
 from .signals import Interrupts
 
 SWEEPS_DIR = Path("results/sweeps")
-__all__ = ["DEFAULT_RANK", "NOT_METRICS", "SPEC_NAME", "TABLE_NAME", "TRACE_MODES", "Folder", "SweepError",
+__all__ = ["DEFAULT_RANK", "NOT_METRICS", "SWEEP_YAML", "TABLE_NAME", "TRACE_MODES", "Folder", "SweepError",
            "SweepInterrupted", "SweepOptions", "SweepOutcome", "SweepPlan", "WorkerDied", "merged_grid",
            "plan_sweep", "prepare_folder", "run_sweep"]
 
@@ -191,7 +191,7 @@ def _execute(stack: ExitStack, plan: SweepPlan, options: SweepOptions, folder: F
         batches_for=lambda slots: make_batches(todo, workers=slots, batch_size=options.batch_size,
                                                traces_dir=out_dir.resolve(), save_traces=options.save_traces,
                                                margins=options.margins))
-    write_spec(out_dir / SPEC_NAME, plan)
+    write_spec(out_dir / SWEEP_YAML, plan)
     table = stack.enter_context(Table(count.table, folder.header))
 
     def on_rows(rows: list[Row]) -> None:

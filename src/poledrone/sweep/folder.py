@@ -33,7 +33,7 @@ except ImportError:  # pragma: no cover - not POSIX: no lock
     fcntl = None
 
 TABLE_NAME = "metrics.csv"
-SPEC_NAME = "sweep.yaml"
+SWEEP_YAML = "sweep.yaml"
 LOCK_NAME = ".sweep.lock"
 
 
@@ -186,14 +186,14 @@ def prepare_folder(plan: SweepPlan, out_dir: Path, *, resume: bool) -> Folder:
     SweepError : the folder holds a sweep of another base config, other swept paths or
         fewer metric columns, or ``resume`` with nothing to resume
     """
-    table, spec = out_dir / TABLE_NAME, out_dir / SPEC_NAME
+    table, spec = out_dir / TABLE_NAME, out_dir / SWEEP_YAML
     if not table.exists():
         if resume:
             raise SweepError([f"--resume: no sweep to resume in {out_dir} (no {TABLE_NAME})"])
         return Folder(header=plan.header, done=frozenset())
     stored = _stored_base_id(spec) if spec.exists() else None
     if stored != plan.base_id:
-        why = "its base config differs" if spec.exists() else f"it has no readable {SPEC_NAME}"
+        why = "its base config differs" if spec.exists() else f"it has no readable {SWEEP_YAML}"
         raise SweepError([f"{out_dir} holds another sweep ({why}): refusing to mix tables; "
                           f"choose another --out or delete the folder"])
     header, rows = read_rows(table)
