@@ -1,4 +1,4 @@
-"""Drone + rigid pole with mass on a spherical joint at the drone's CoM (docs/model.md, "A pole with mass").
+"""Drone + rigid pole with mass on a spherical joint at the drone's CoM (README, section "Reality").
 
 Model
 -----
@@ -30,7 +30,7 @@ axes: ``I_p >= m_p l_c^2``), so::
 
     J^T rho'' = -J^T G,    G = w F,   w = m_p l_c L / (I_p (M + m_p) - m_p^2 l_c^2)  (1/kg)
 
-which is *the same 2x2 system as the massless model* (docs/model.md) with the drone's specific
+which is *the same 2x2 system as the massless model* with the drone's specific
 force ``acc + g e3 = F/M`` replaced by ``G``.  Multiplying by ``zeta^2``::
 
     [zeta^2 + a^2   a b         ] [a'']   [a zeta G_z - G_x zeta^2 - a s^2]

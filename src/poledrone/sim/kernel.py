@@ -30,7 +30,8 @@ from ..model.pole import impulse_jump, rhs_coupled
 from .layout import (
     ACT_IDEAL, COMPLETED, DIVERGED, IMPULSE_ROWS, N_OBS, N_PLANT, N_ROTORS, N_SIG, N_U, OBS_INPUTS,
     OUT_OF_BOUNDS, P_A, P_B, POLE_DROPPED, PUSH_J, PUSH_STEP, PUSH_TO_POLE, REF_ROWS, SIG_CMD,
-    SIG_DELAYED, SIG_FORCE, SIG_ROTOR, SIG_ROTOR_CMD, SIG_U, STAGES,
+    SIG_DELAYED, SIG_FORCE, SIG_ROTOR, SIG_ROTOR_CMD, SIG_U, STAGES, W_C_NEXT, W_CMD, W_DELAYED, W_E,
+    W_F, W_F_CMD, W_HELD, W_JUMP, W_NOISE, W_SIG, W_U, W_V, W_XH_NEXT, W_Y, W_YO,
 )
 
 JIT = dict(cache=True, error_model="numpy")
@@ -55,198 +56,199 @@ Schedule = namedtuple("Schedule", "nsub nsteps sample_every delay_stages n_ctrl 
 """Integers shared by a batch: substeps per dt, logged steps, steps per controller sample (0:
 continuous), latency in RK4 evaluations, controller / observer / rotor-lag state counts,
 actuator kind (layout.ACT_*)."""
-Work = namedtuple("Work", "y e cmd delayed u v f_cmd f yo c_next xh_next noise held sig buf jump")
-"""Scratch arrays of one member (see :func:`work`)."""
 
 
 @numba.njit(**JIT)
-def work(n_ctrl, delay_stages):
-    """Scratch arrays for one run (allocated once per member, reused by every evaluation)."""
-    return Work(np.zeros(N_PLANT), np.zeros(N_PLANT), np.zeros(N_U), np.zeros(N_U), np.zeros(N_U),
-                np.zeros(N_U), np.zeros(N_ROTORS), np.zeros(N_ROTORS), np.zeros(N_OBS), np.zeros(n_ctrl),
-                np.zeros(N_OBS), np.zeros(N_PLANT), np.zeros(N_U), np.zeros(N_SIG),
-                np.zeros((max(delay_stages, 1), N_U)), np.zeros(5))
+def work(n_ctrl):
+    """The scratch vector of one run (layout.W_*), allocated once and reused by every evaluation."""
+    return np.zeros(W_C_NEXT + n_ctrl)
 
 
 # --------------------------------------------------------------------------- sensors
+# Blocks take plain arrays and the one scratch vector ``w``: every array object handed to a block
+# costs reference counting on each of the 4 evaluations per step, which is most of an evaluation.
 @numba.njit(**STAGE)
-def noise_at(t, nz: Noise, out):
-    """Held measurement noise on all 16 states at time t (s)."""
+def noise_at(t, values, channels, sample_times, w):
+    """Held measurement noise on all 16 states at time t (s) into w[W_NOISE:]."""
     for i in range(N_PLANT):
-        out[i] = 0.0
-    for k in range(nz.channels.shape[0]):
-        j = int(t / nz.sample_times[k] + 1e-9)
-        if j >= nz.values.shape[0]:
-            j = nz.values.shape[0] - 1
-        out[nz.channels[k]] = nz.values[j, k]
+        w[W_NOISE + i] = 0.0
+    last = values.shape[0] - 1
+    for k in range(channels.shape[0]):
+        j = min(int(t / sample_times[k] + 1e-9), last)
+        w[W_NOISE + channels[k]] = values[j, k]
 
 
 @numba.njit(**STAGE)
-def sense(X, noise, y):
-    """Measured plant state y = x + noise."""
+def sense(X, w):
+    """Measured plant state y = x + noise (w[W_Y:])."""
     for i in range(N_PLANT):
-        y[i] = X[i] + noise[i]
+        w[W_Y + i] = X[i] + w[W_NOISE + i]
 
 
 # --------------------------------------------------------------------------- controller
 @numba.njit(**STAGE)
-def error(X, y, ref, ctl: Controller, n_ctrl, e):
-    """The controller's input: the true state (or measured drone states and estimated pole states)
-    minus the position reference."""
+def error(X, ref, observer_feedback, n_ctrl, w):
+    """The controller's input e (w[W_E:]): the true state (or the measured drone states and the
+    estimated pole states) minus the position reference."""
     for i in range(N_PLANT):
-        e[i] = X[i]
-    if ctl.observer_feedback:
+        w[W_E + i] = X[i]
+    if observer_feedback:
         for i in range(P_A):
-            e[i] = y[i]
+            w[W_E + i] = w[W_Y + i]
         for k in range(N_OBS):
-            e[P_A + k] = X[N_PLANT + n_ctrl + k]
+            w[W_E + P_A + k] = X[N_PLANT + n_ctrl + k]
     for k in range(3):
-        e[REF_ROWS[k]] -= ref[k]
+        w[W_E + REF_ROWS[k]] -= ref[k]
 
 
 @numba.njit(**STAGE)
-def control_output(X, e, ctl: Controller, n_ctrl, du):
-    """du = C c + D e."""
+def control_output(X, C, D, n_ctrl, w, at):
+    """du = C c + D e into w[at:at + 4]."""
     for r in range(N_U):
         acc = 0.0
         for j in range(n_ctrl):
-            acc += ctl.C[r, j] * X[N_PLANT + j]
+            acc += C[r, j] * X[N_PLANT + j]
         for j in range(N_PLANT):
-            acc += ctl.D[r, j] * e[j]
-        du[r] = acc
+            acc += D[r, j] * w[W_E + j]
+        w[at + r] = acc
 
 
 @numba.njit(**STAGE)
-def control_map(X, e, ctl: Controller, n_ctrl, out):
-    """A c + B e: the filters' derivative (continuous) or their next sample (sampled)."""
+def control_map(X, A, B, n_ctrl, w, out, at):
+    """out[at:at + n_c] = A c + B e: the filters' derivative (continuous) or next sample (sampled)."""
     for i in range(n_ctrl):
         acc = 0.0
         for j in range(n_ctrl):
-            acc += ctl.A[i, j] * X[N_PLANT + j]
+            acc += A[i, j] * X[N_PLANT + j]
         for j in range(N_PLANT):
-            acc += ctl.B[i, j] * e[j]
-        out[i] = acc
+            acc += B[i, j] * w[W_E + j]
+        out[at + i] = acc
 
 
 @numba.njit(**STAGE)
-def observer_map(X, y, obs: Observer, at, yo, out):
-    """A xh + B [roll, pitch, a, b]_measured: the estimates' derivative or next sample."""
+def observer_map(X, A, B, xh_at, w, out, at):
+    """out[at:at + 4] = A xh + B [roll, pitch, a, b]_measured: the estimates' derivative or next sample."""
     for k in range(N_OBS):
-        yo[k] = y[OBS_INPUTS[k]]
+        w[W_YO + k] = w[W_Y + OBS_INPUTS[k]]
     for i in range(N_OBS):
         acc = 0.0
         for j in range(N_OBS):
-            acc += obs.A[i, j] * X[at + j] + obs.B[i, j] * yo[j]
-        out[i] = acc
+            acc += A[i, j] * X[xh_at + j] + B[i, j] * w[W_YO + j]
+        out[at + i] = acc
 
 
 @numba.njit(**JIT)
-def sample_controller(X, ref, ctl: Controller, obs: Observer, sz: Schedule, w: Work, update):
-    """A sample instant of the digital controller: new held command; with ``update`` the filter
-    and observer states step to their next sample (written into X)."""
-    sense(X, w.noise, w.y)
-    error(X, w.y, ref, ctl, sz.n_ctrl, w.e)
-    control_output(X, w.e, ctl, sz.n_ctrl, w.held)
+def sample_controller(X, ref, ctl: Controller, obs: Observer, sz: Schedule, w, update):
+    """A sample instant of the digital controller: the new held command (w[W_HELD:]); with
+    ``update`` the filter and observer states step to their next sample (written into X)."""
+    nc = sz.n_ctrl
+    sense(X, w)
+    error(X, ref, ctl.observer_feedback, nc, w)
+    control_output(X, ctl.C, ctl.D, nc, w, W_HELD)
     if not update:
         return
-    control_map(X, w.e, ctl, sz.n_ctrl, w.c_next)
-    at = N_PLANT + sz.n_ctrl
+    at = N_PLANT + nc
+    control_map(X, ctl.A, ctl.B, nc, w, w, W_C_NEXT)
     if sz.n_obs:
-        observer_map(X, w.y, obs, at, w.yo, w.xh_next)
-    for i in range(sz.n_ctrl):
-        X[N_PLANT + i] = w.c_next[i]
+        observer_map(X, obs.A, obs.B, at, w, w, W_XH_NEXT)
+    for i in range(nc):
+        X[N_PLANT + i] = w[W_C_NEXT + i]
     for i in range(sz.n_obs):
-        X[at + i] = w.xh_next[i]
+        X[at + i] = w[W_XH_NEXT + i]
 
 
 # --------------------------------------------------------------------------- latency
 @numba.njit(**STAGE)
-def delay(cmd, buf, stage, n, out):
-    """The command of RK4 evaluation ``stage - n`` (zero before the first one), then store this one."""
+def delay(w, buf, stage, n):
+    """w[W_DELAYED:] = the command of RK4 evaluation ``stage - n`` (zero before the first one);
+    then store this evaluation's command w[W_CMD:]."""
     if n == 0:
         for r in range(N_U):
-            out[r] = cmd[r]
+            w[W_DELAYED + r] = w[W_CMD + r]
         return
     slot = stage % n
     for r in range(N_U):
-        out[r] = buf[slot, r] if stage >= n else 0.0
-        buf[slot, r] = cmd[r]
+        w[W_DELAYED + r] = buf[slot, r] if stage >= n else 0.0
+        buf[slot, r] = w[W_CMD + r]
 
 
 # --------------------------------------------------------------------------- actuators
 @numba.njit(**STAGE)
-def actuate(X, du, ustar, act: Actuators, sz: Schedule, w: Work, out):
-    """Thrust and torques the plant receives (w.u); rotors: mixer, saturation, lag (derivative in out)."""
+def actuate(X, ustar, mix, unmix, f_min, f_max, tau, sz: Schedule, w, out):
+    """Thrust and torques the plant receives, w[W_U:], from the delayed du; rotors: mixer inverse,
+    saturation to [f_min, f_max], first-order lag tau (its derivative in out), mixer."""
     if sz.actuator == ACT_IDEAL:
         for r in range(N_U):
-            w.u[r] = ustar[r] + du[r]
+            w[W_U + r] = ustar[r] + w[W_DELAYED + r]
         return
     for r in range(N_U):
-        w.v[r] = ustar[r] + du[r]
+        w[W_V + r] = ustar[r] + w[W_DELAYED + r]
     lag_at = X.shape[0] - sz.n_lag
     for i in range(N_ROTORS):
         acc = 0.0
         for r in range(N_U):
-            acc += act.unmix[i, r] * w.v[r]
-        w.f_cmd[i] = acc
-        sat = min(max(acc, act.f_min), act.f_max)
+            acc += unmix[i, r] * w[W_V + r]
+        w[W_F_CMD + i] = acc
+        sat = min(max(acc, f_min), f_max)
         if sz.n_lag:
-            out[lag_at + i] = (sat - X[lag_at + i]) / act.tau
-            w.f[i] = X[lag_at + i]
+            out[lag_at + i] = (sat - X[lag_at + i]) / tau
+            w[W_F + i] = X[lag_at + i]
         else:
-            w.f[i] = sat
+            w[W_F + i] = sat
     for r in range(N_U):
         acc = 0.0
         for i in range(N_ROTORS):
-            acc += act.mix[r, i] * w.f[i]
-        w.u[r] = acc
+            acc += mix[r, i] * w[W_F + i]
+        w[W_U + r] = acc
 
 
 # --------------------------------------------------------------------------- one evaluation
 @numba.njit(**JIT)
 def derivative(X, ref, force, stage, p, ctl: Controller, obs: Observer, act: Actuators, sz: Schedule,
-               w: Work, out):
-    """dX/dt of the closed loop at RK4 evaluation ``stage``; the signals land in ``w.sig``.
+               w, buf, out):
+    """dX/dt of the closed loop at RK4 evaluation ``stage``; its signals land in w[W_SIG:].
 
-    ``w.noise`` holds the measurement noise and, with a sample time, ``w.held`` the command.
+    ``w[W_NOISE:]`` holds the measurement noise and, with a sample time, ``w[W_HELD:]`` the command.
     """
+    nc = sz.n_ctrl
     sampled = sz.sample_every > 0
     if sampled:
         for r in range(N_U):
-            w.cmd[r] = w.held[r]
+            w[W_CMD + r] = w[W_HELD + r]
     else:
-        sense(X, w.noise, w.y)
-        error(X, w.y, ref, ctl, sz.n_ctrl, w.e)
-        control_output(X, w.e, ctl, sz.n_ctrl, w.cmd)
-    delay(w.cmd, w.buf, stage, sz.delay_stages, w.delayed)
-    actuate(X, w.delayed, ctl.ustar, act, sz, w, out)
-    plant_rhs(X, w.u, p, force, out)
-    at = N_PLANT + sz.n_ctrl
+        sense(X, w)
+        error(X, ref, ctl.observer_feedback, nc, w)
+        control_output(X, ctl.C, ctl.D, nc, w, W_CMD)
+    delay(w, buf, stage, sz.delay_stages)
+    actuate(X, ctl.ustar, act.mix, act.unmix, act.f_min, act.f_max, act.tau, sz, w, out)
+    plant_rhs(X, w[W_U:W_U + N_U], p, force, out)
+    at = N_PLANT + nc
     if sampled:
-        for i in range(sz.n_ctrl + sz.n_obs):
+        for i in range(nc + sz.n_obs):
             out[N_PLANT + i] = 0.0
     else:
-        control_map(X, w.e, ctl, sz.n_ctrl, out[N_PLANT:])
+        control_map(X, ctl.A, ctl.B, nc, w, out, N_PLANT)
         if sz.n_obs:
-            observer_map(X, w.y, obs, at, w.yo, out[at:])
+            observer_map(X, obs.A, obs.B, at, w, out, at)
     for r in range(N_U):
-        w.sig[SIG_CMD + r] = w.cmd[r]
-        w.sig[SIG_DELAYED + r] = w.delayed[r]
-        w.sig[SIG_U + r] = w.u[r]
+        w[W_SIG + SIG_CMD + r] = w[W_CMD + r]
+        w[W_SIG + SIG_DELAYED + r] = w[W_DELAYED + r]
+        w[W_SIG + SIG_U + r] = w[W_U + r]
     if sz.actuator != ACT_IDEAL:
         for i in range(N_ROTORS):
-            w.sig[SIG_ROTOR + i] = w.f[i]
-            w.sig[SIG_ROTOR_CMD + i] = w.f_cmd[i]
+            w[W_SIG + SIG_ROTOR + i] = w[W_F + i]
+            w[W_SIG + SIG_ROTOR_CMD + i] = w[W_F_CMD + i]
     for k in range(3):
-        w.sig[SIG_FORCE + k] = force[k]
+        w[W_SIG + SIG_FORCE + k] = force[k]
 
 
 # --------------------------------------------------------------------------- disturbances
 @numba.njit(**JIT)
-def apply_pushes(X, step, pushes, p, jump):
+def apply_pushes(X, step, pushes, p, w):
     """Velocity jumps of the impulses due at the boundary of ``step``."""
     for k in range(pushes.shape[0]):
         if int(pushes[k, PUSH_STEP]) == step:
+            jump = w[W_JUMP:W_JUMP + 5]
             _impulse_jump(X, p, pushes[k, PUSH_J:PUSH_J + 3], pushes[k, PUSH_TO_POLE] != 0.0, jump)
             for i in range(5):
                 X[IMPULSE_ROWS[i]] += jump[i]
@@ -256,37 +258,39 @@ def apply_pushes(X, step, pushes, p, jump):
 @numba.njit(**JIT)
 def _member(X, ref, dt, p, ctl, obs, act, dist, nz, lim, sz, states, signals):
     """Integrate one run; returns (status, number of logged rows)."""
-    w = work(sz.n_ctrl, sz.delay_stages)
+    w = work(sz.n_ctrl)
+    buf = np.zeros((max(sz.delay_stages, 1), N_U))  # the latency buffer: one command per RK4 evaluation
+    sig = w[W_SIG:W_SIG + N_SIG]
     nt = X.shape[0]
     nsub = sz.nsub
     h = dt / nsub
     k1 = np.empty(nt); k2 = np.empty(nt); k3 = np.empty(nt); k4 = np.empty(nt); tmp = np.empty(nt)
     rows = dist.force.shape[0]
-    apply_pushes(X, 0, dist.pushes, p, w.jump)
+    apply_pushes(X, 0, dist.pushes, p, w)
     states[0] = X
     status = COMPLETED
     n_valid = sz.nsteps + 1
     for step in range(sz.nsteps):
         force = dist.force[min(step, rows - 1)]
         if sz.sample_every > 0 and step % sz.sample_every == 0:
-            noise_at(step * dt, nz, w.noise)
+            noise_at(step * dt, nz.values, nz.channels, nz.sample_times, w)
             sample_controller(X, ref[2 * step * nsub], ctl, obs, sz, w, True)
         for sub in range(nsub):
             g = step * nsub + sub
-            noise_at(g * h, nz, w.noise)
+            noise_at(g * h, nz.values, nz.channels, nz.sample_times, w)
             s = STAGES * g
-            derivative(X, ref[2 * g], force, s, p, ctl, obs, act, sz, w, k1)
+            derivative(X, ref[2 * g], force, s, p, ctl, obs, act, sz, w, buf, k1)
             if sub == 0:
-                signals[step] = w.sig
+                signals[step] = sig
             for i in range(nt):
                 tmp[i] = X[i] + 0.5 * h * k1[i]
-            derivative(tmp, ref[2 * g + 1], force, s + 1, p, ctl, obs, act, sz, w, k2)
+            derivative(tmp, ref[2 * g + 1], force, s + 1, p, ctl, obs, act, sz, w, buf, k2)
             for i in range(nt):
                 tmp[i] = X[i] + 0.5 * h * k2[i]
-            derivative(tmp, ref[2 * g + 1], force, s + 2, p, ctl, obs, act, sz, w, k3)
+            derivative(tmp, ref[2 * g + 1], force, s + 2, p, ctl, obs, act, sz, w, buf, k3)
             for i in range(nt):
                 tmp[i] = X[i] + h * k3[i]
-            derivative(tmp, ref[2 * g + 2], force, s + 3, p, ctl, obs, act, sz, w, k4)
+            derivative(tmp, ref[2 * g + 2], force, s + 3, p, ctl, obs, act, sz, w, buf, k4)
             for i in range(nt):
                 X[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         finite = True
@@ -295,7 +299,7 @@ def _member(X, ref, dt, p, ctl, obs, act, dist, nz, lim, sz, states, signals):
                 finite = False
         if not finite:
             return DIVERGED, step + 1
-        apply_pushes(X, step + 1, dist.pushes, p, w.jump)
+        apply_pushes(X, step + 1, dist.pushes, p, w)
         states[step + 1] = X
         if X[P_A] * X[P_A] + X[P_B] * X[P_B] >= lim.pole_lim2:
             status, n_valid = POLE_DROPPED, step + 2
@@ -310,11 +314,11 @@ def _member(X, ref, dt, p, ctl, obs, act, dist, nz, lim, sz, states, signals):
     # the signals of the last logged row: one more evaluation, nothing integrated
     last = n_valid - 1
     g = last * nsub
-    noise_at(g * h, nz, w.noise)
+    noise_at(g * h, nz.values, nz.channels, nz.sample_times, w)
     if sz.sample_every > 0 and last % sz.sample_every == 0:
         sample_controller(X, ref[2 * g], ctl, obs, sz, w, False)
-    derivative(X, ref[2 * g], dist.force[min(last, rows - 1)], STAGES * g, p, ctl, obs, act, sz, w, k1)
-    signals[last] = w.sig
+    derivative(X, ref[2 * g], dist.force[min(last, rows - 1)], STAGES * g, p, ctl, obs, act, sz, w, buf, k1)
+    signals[last] = sig
     return status, n_valid
 
 

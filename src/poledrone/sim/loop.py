@@ -29,7 +29,7 @@ from ..model.plant import hover, plant_vector
 from . import kernel
 from .actuators import mixer
 from .disturbances import force_schedule, push_table
-from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_ROTORS, POLE_DROPPED, STAGES
+from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_ROTORS, N_U, STAGES, W_NOISE
 from .noise import NoiseSchedule, noise_schedule
 
 STABILITY_LIMIT = 2.5  # |lambda| h kept below this (RK4's region reaches 2.6 in every left-half direction)
@@ -198,8 +198,9 @@ def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, n
     force : (3,) — disturbance force, N (default: the loop's force at t = 0)
     """
     sz = schedule(m, nsub=1, nsteps=0)
-    w = kernel.work(sz.n_ctrl, sz.delay_stages)
-    w.noise[:] = noise16
+    w = kernel.work(sz.n_ctrl)
+    w[W_NOISE:W_NOISE + N_STATES] = noise16
+    buf = np.zeros((max(sz.delay_stages, 1), N_U))
     out = np.zeros(X.size)
     f = m.force[0] if force is None else np.asarray(force, float)
     c = np.ascontiguousarray
@@ -207,7 +208,7 @@ def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, n
                             observer_feedback=np.bool_(m.use_obs))
     act = kernel.Actuators(mix=m.mix, unmix=m.unmix, f_min=float(m.f_min), f_max=float(m.f_max), tau=float(m.tau))
     kernel.derivative(c(X, dtype=float), np.asarray(ref, float), c(f, dtype=float), 0, m.p, ctl,
-                      kernel.Observer(A=c(m.Ao), B=c(m.Bo)), act, sz, w, out)
+                      kernel.Observer(A=c(m.Ao), B=c(m.Bo)), act, sz, w, buf, out)
     return out
 
 
@@ -246,5 +247,5 @@ def substeps_for(lam_max: float, dt: float) -> int:
     return max(1, math.ceil(lam_max * dt / STABILITY_LIMIT))
 
 
-__all__ = ["LoopMatrices", "MAX_SUBSTEPS", "POLE_DROPPED", "STABILITY_LIMIT", "SimulationError",
+__all__ = ["LoopMatrices", "MAX_SUBSTEPS", "STABILITY_LIMIT", "SimulationError",
            "closed_loop_derivative", "fastest_mode", "loop_matrices", "schedule", "stacked", "substeps_for", "zoh"]
