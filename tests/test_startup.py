@@ -41,13 +41,14 @@ def test_unwritable_package_goes_to_the_user_cache(tmp_path):
     blocked = tmp_path / "a_file"  # a __pycache__ under a file can never be created
     blocked.write_text("")
     home = tmp_path / "home"
+    fp = numba_cache.fingerprint([blocked / "sim"])
     got = cache_dir(kernel_dirs=[blocked / "sim"], environ={"HOME": str(home)})
-    assert got == str(home / ".cache" / "poledrone" / "numba")
+    assert got == str(home / ".cache" / "poledrone" / "numba" / fp)
     xdg = tmp_path / "xdg"
     got = cache_dir(kernel_dirs=[blocked / "sim"], environ={"HOME": str(home), "XDG_CACHE_HOME": str(xdg)})
-    assert got == str(xdg / "poledrone" / "numba")
+    assert got == str(xdg / "poledrone" / "numba" / fp)
     assert cache_dir(kernel_dirs=[blocked / "sim"], environ={"NUMBA_CACHE_DIR": "", "XDG_CACHE_HOME": str(xdg)}) \
-        == str(xdg / "poledrone" / "numba")  # an empty NUMBA_CACHE_DIR is unset for numba too
+        == str(xdg / "poledrone" / "numba" / fp)  # an empty NUMBA_CACHE_DIR is unset for numba too
 
 
 def test_read_only_pycache_goes_to_the_user_cache(tmp_path, monkeypatch):
@@ -59,7 +60,7 @@ def test_read_only_pycache_goes_to_the_user_cache(tmp_path, monkeypatch):
     # the suite may run as root, for whom permission bits do not deny: a read-only mount
     monkeypatch.setattr(numba_cache.os, "access", lambda p, mode: False if str(p) == read_only else real_access(p, mode))
     got = cache_dir(kernel_dirs=[site / "sim", site / "model"], environ={"XDG_CACHE_HOME": str(tmp_path / "c")})
-    assert got == str(tmp_path / "c" / "poledrone" / "numba")
+    assert got == str(tmp_path / "c" / "poledrone" / "numba" / numba_cache.fingerprint([site / "sim", site / "model"]))
 
 
 def test_use_writable_cache_sets_the_environment_and_numbas_config(tmp_path, monkeypatch):
@@ -69,7 +70,7 @@ def test_use_writable_cache_sets_the_environment_and_numbas_config(tmp_path, mon
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     monkeypatch.setattr(numba.config, "CACHE_DIR", numba.config.CACHE_DIR)  # restored afterwards
-    want = str(tmp_path / "xdg" / "poledrone" / "numba")
+    want = str(tmp_path / "xdg" / "poledrone" / "numba" / numba_cache.fingerprint([blocked / "sim"]))
     assert use_writable_cache() == want
     assert os.environ["NUMBA_CACHE_DIR"] == want
     assert numba.config.CACHE_DIR == want
@@ -156,3 +157,19 @@ def test_run_imports_neither_python_control_nor_plotting(tmp_path):
                           "--set", "simulation.duration=2.5"))
     assert got == {"numpy", "scipy", "numba", "h5py"}
     assert Path(tmp_path / "r.h5").is_file()
+
+
+def test_a_changed_kernel_source_empties_the_stale_cache(tmp_path):
+    # numba unpickles an index before checking it is fresh: a vanished type would crash the load
+    sim = tmp_path / "sim"
+    (sim / "__pycache__").mkdir(parents=True)
+    (sim / "kernel.py").write_text("x = 1\n")
+    stale = sim / "__pycache__" / "kernel.step-10.py311.nbi"
+    stale.write_bytes(b"old index")
+    assert numba_cache.purge_stale([sim]) == [stale] and not stale.exists()
+    fresh = sim / "__pycache__" / "kernel.step-10.py311.nbi"
+    fresh.write_bytes(b"new index")
+    assert numba_cache.purge_stale([sim]) == [] and fresh.exists()  # same source: kept
+    (sim / "kernel.py").write_text("x = 2\n")
+    assert numba_cache.purge_stale([sim]) == [fresh]  # the source changed: emptied again
+    assert numba_cache.fingerprint([sim]) != numba_cache.fingerprint([tmp_path / "nothing"])

@@ -499,5 +499,14 @@ def _root(
 
 
 def main() -> None:
-    """Console entry point."""
+    """Console entry point.
+
+    At exit the objects left are frozen out of the garbage collector's last pass: walking
+    numba's and scipy's object graphs once more costs about 0.2 s and frees nothing the process
+    does not free anyway.
+    """
+    import atexit
+    import gc
+
+    atexit.register(gc.freeze)
     app()

@@ -6,6 +6,12 @@ image), :func:`use_writable_cache` points ``NUMBA_CACHE_DIR`` at a user cache fo
 instead, before numba is imported (``poledrone.sim`` calls it on import), so the kernels
 are compiled once per user rather than in every process.
 
+numba reads a cache index before it checks that the index is fresh, and unpickling an index
+that names a type the new source no longer has fails (``Can't get attribute ...``) instead of
+recompiling.  So the cache is tied to the kernels' source: a fingerprint of ``sim/`` and
+``model/`` names the user cache folder, and :func:`purge_stale` empties a ``__pycache__``
+whose stamp is another fingerprint.
+
 A cold cache costs seconds of compilation; :func:`announce_compilation` makes the
 command say so on stderr, once, when numba starts compiling one of poledrone's kernels
 (numba reports a compilation only when its cache had no usable copy).
@@ -13,6 +19,7 @@ command say so on stderr, once, when numba starts compiling one of poledrone's k
 
 from __future__ import annotations
 
+import hashlib
 import os
 import sys
 from collections.abc import Mapping, Sequence
@@ -22,6 +29,45 @@ PACKAGE = Path(__file__).resolve().parent.parent
 # folders of the modules whose functions numba compiles with cache=True
 KERNEL_DIRS = (PACKAGE / "sim", PACKAGE / "model")
 COMPILE_MESSAGE = "compiling the simulation kernels (first run only, about 10 s)..."
+STAMP = "poledrone-kernels.stamp"  # in a __pycache__: the fingerprint its numba files belong to
+
+
+def fingerprint(kernel_dirs: Sequence[Path]) -> str:
+    """A short hash of the kernels' source (every ``*.py`` in ``kernel_dirs``)."""
+    h = hashlib.sha256()
+    for folder in kernel_dirs:
+        for path in sorted(Path(folder).glob("*.py")):
+            h.update(path.name.encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def purge_stale(kernel_dirs: Sequence[Path]) -> list[Path]:
+    """Remove numba's cache files from every writable ``<kernel_dir>/__pycache__`` whose stamp is
+    not the current :func:`fingerprint`, then stamp it; returns the files removed."""
+    fp = fingerprint(kernel_dirs)
+    removed = []
+    for folder in kernel_dirs:
+        cache = Path(folder) / "__pycache__"
+        stamp = cache / STAMP
+        try:
+            if stamp.read_text() == fp:
+                continue
+        except OSError:
+            pass
+        if not _writable(cache):
+            continue
+        try:
+            for f in [*cache.glob("*.nbi"), *cache.glob("*.nbc")]:
+                f.unlink(missing_ok=True)
+                removed.append(f)
+            cache.mkdir(exist_ok=True)
+            tmp = cache / f".{STAMP}.{os.getpid()}"
+            tmp.write_text(fp)
+            os.replace(tmp, stamp)
+        except OSError:  # another process is at it, or the folder went away: numba recompiles
+            pass
+    return removed
 
 
 def _writable(folder: Path) -> bool:
@@ -46,19 +92,22 @@ def cache_dir(*, kernel_dirs: Sequence[Path], environ: Mapping[str, str]) -> str
     -------
     None when ``NUMBA_CACHE_DIR`` is already set (the user's choice stands) or when every
     ``<kernel_dir>/__pycache__`` is writable (numba's default, beside the source); else
-    ``$XDG_CACHE_HOME/poledrone/numba``, by default ``~/.cache/poledrone/numba``.
+    ``$XDG_CACHE_HOME/poledrone/numba/<fingerprint>``, by default ``~/.cache/poledrone/numba/<fingerprint>``.
     """
     if environ.get("NUMBA_CACHE_DIR"):
         return None
     if all(_writable(Path(d) / "__pycache__") for d in kernel_dirs):
         return None
     base = environ.get("XDG_CACHE_HOME") or os.path.join(environ.get("HOME") or os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "poledrone", "numba")
+    return os.path.join(base, "poledrone", "numba", fingerprint(kernel_dirs))
 
 
 def use_writable_cache() -> str | None:
-    """Set ``NUMBA_CACHE_DIR`` if the package's ``__pycache__`` is read-only; returns the folder set."""
+    """Set ``NUMBA_CACHE_DIR`` if the package's ``__pycache__`` is read-only (else empty it of stale
+    kernels); returns the folder set."""
     folder = cache_dir(kernel_dirs=KERNEL_DIRS, environ=os.environ)
+    if folder is None and not os.environ.get("NUMBA_CACHE_DIR"):
+        purge_stale(KERNEL_DIRS)
     if folder is not None:
         os.environ["NUMBA_CACHE_DIR"] = folder
         numba = sys.modules.get("numba")
