@@ -22,6 +22,7 @@ Run from the repository root:
 
     python benchmarks/bench_sweep.py                  # 256 points, 4 reference runs
     python benchmarks/bench_sweep.py --reference-runs 8 --workers 2
+    python benchmarks/bench_sweep.py --monte-carlo     # 1000 masses, one design (target >= 300x)
 """
 
 from __future__ import annotations
@@ -33,12 +34,15 @@ import tempfile
 import time
 from pathlib import Path
 
-TARGET = 50.0
+TARGET = 150.0          # every point its own design (issue: sweeps >= 150x python-control per run)
+TARGET_MONTE_CARLO = 300.0  # one design, the flown mass varied (Monte Carlo >= 300x)
 
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--points", type=int, default=256, help="sweep points (default 256)")
+    p.add_argument("--points", type=int, default=None, help="sweep points (default 256; 1000 with --monte-carlo)")
+    p.add_argument("--monte-carlo", action="store_true",
+                   help="one design (design_plant pinned at 0.5 kg), plant.mass = uniform(0.4, 0.6, N) seeded")
     p.add_argument("--reference-runs", type=int, default=4,
                    help="python-control runs actually timed; the rest is extrapolated (default 4)")
     p.add_argument("--workers", type=int, default=None, help="sweep processes (default: all cores)")
@@ -90,16 +94,24 @@ def run(args, out: Path) -> int:
     if args.duration is not None:
         data["simulation"] = {"duration": args.duration}
     config = config_from_dict(data)
-    n = args.points
-    gains = f"linspace(300, 700, {n})"
-    grid = (f"controller.state_weights.x.resonator.gain={gains}", f"controller.state_weights.y.resonator.gain={gains}")
+    n = args.points or (1000 if args.monte_carlo else 256)
+    if args.monte_carlo:
+        data["design_plant"] = {"mass": 0.5}
+        gains = f"uniform(0.4, 0.6, {n})"
+        grid = (f"plant.mass={gains}",)
+        target = TARGET_MONTE_CARLO
+    else:
+        gains = f"linspace(300, 700, {n})"
+        grid = (f"controller.state_weights.x.resonator.gain={gains}", f"controller.state_weights.y.resonator.gain={gains}")
+        target = TARGET
     sim = config.simulation
     workers = args.workers or default_workers()
     print("poledrone sweep benchmark")
     print(f"  python {sys.version.split()[0]}, numpy {np.__version__}, scipy {scipy.__version__}, "
           f"numba {numba.__version__}, control {control.__version__}; {default_workers()} cores available")
-    print(f"  case: FS-LQR on the {config.reference.kind}, {sim.duration:g} s at dt {sim.dt:g} s; {n} points: "
-          f"x and y resonator gains zipped over {gains}")
+    what = (f"one design, the flown mass drawn from {gains} (seed 0)" if args.monte_carlo
+            else f"x and y resonator gains zipped over {gains}")
+    print(f"  case: FS-LQR on the {config.reference.kind}, {sim.duration:g} s at dt {sim.dt:g} s; {n} points: {what}")
     print()
 
     t0 = time.perf_counter()
@@ -108,7 +120,8 @@ def run(args, out: Path) -> int:
 
     # ------------------------------------------------------------------ poledrone sweep
     t0 = time.perf_counter()
-    outcome = run_sweep(config, options=SweepOptions(grid=grid, zip=True, out=out, workers=workers, save_traces="none"),
+    outcome = run_sweep(config, options=SweepOptions(grid=grid, zip=True, out=out, workers=workers, save_traces="none",
+                                                     seed=0),
                         reporter=_Quiet())
     t_sweep = time.perf_counter() - t0
     counts = outcome.counts()
@@ -119,7 +132,7 @@ def run(args, out: Path) -> int:
     print()
 
     # ------------------------------------------------------------------ python-control reference
-    plan = plan_sweep(config, grid=grid, zip_=True)
+    plan = plan_sweep(config, grid=grid, zip_=True, seed=0)
     rows = {r["id"]: r for r in outcome.rows}
     T = np.arange(sim.n_steps + 1) * sim.dt
     z16 = np.zeros(16)
@@ -154,7 +167,9 @@ def run(args, out: Path) -> int:
     print(f"reference: {k} runs timed (mean {mean:.2f} s, min {min(walls):.2f} s, max {max(walls):.2f} s); "
           f"{n} sequential runs EXTRAPOLATED linearly: {mean:.2f} s x {n} = {t_ref:.0f} s")
     print(f"speed-up: {t_ref:.0f} s / {t_sweep:.2f} s = {ratio:.1f}x "
-          f"({'meets' if ratio >= TARGET else 'MISSES'} the >= {TARGET:g}x target; extrapolated from {k} runs)")
+          f"({'meets' if ratio >= target else 'MISSES'} the >= {target:g}x target; extrapolated from {k} runs)")
+    per_core = t_sweep * workers / n
+    print(f"per run and core: {per_core * 1e3:.1f} ms")
     print(f"the two integrators agree on the rms position error to {max(diffs):.1e} (relative, worst of {k})")
     return 0
 

@@ -1,17 +1,21 @@
-# The thesis circle with the FS-LQR retuned for latency (poledrone's own sweep found it:
-# configs/sweeps/retune_latency.yaml, `poledrone sweep ... --margins --rank-by delay_margin_s`).
+# The thesis circle with the FS-LQR retuned for latency, found with poledrone's own sweep:
 #
-# Only the body-rate weights change, 50 -> 1.5 on wx, wy, wz: of the 12 weights swept, the one
-# with the largest delay margin (7.28 ms against the thesis's 1.66 ms) among those that track
-# the circle at least as well as the thesis design (rms error 2.6 mm against 48 mm). The price is
-# motor lag: its margin falls from 44 ms to 11.9 ms (`poledrone robustness` reports both).
+#   poledrone sweep configs/sweeps/retune_latency.yaml --margins --rank-by delay_margin_s
+#
+# which flies 16 body-rate weights (wx = wy = wz) on AscTec Hummingbird rotors and records each
+# design's delay margin. The rule: the largest delay margin among the points that complete on
+# those rotors with them at a bound less than 0.5 % of the time (a design that saturates its rotors
+# stands at a cliff: weights of 1.5 and below drop the pole within 0.6 s) and track the circle at
+# least as well as the thesis design (rms error <= its 48 mm). That is 3 (the thesis: 50): delay
+# margin 6.82 ms against 1.66 ms, rms error 2.7 mm, rotors at a bound 0.19 % of the time. The price
+# is motor lag: its margin falls from 44 ms to 16 ms (`poledrone robustness` reports both).
 name: circle_retuned
 controller:
   kind: fslqr
   state_weights:
-    wx: 1.5
-    wy: 1.5
-    wz: 1.5
+    wx: 3.0
+    wy: 3.0
+    wz: 3.0
 reference:
   kind: circle
   radius: 0.5

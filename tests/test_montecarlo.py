@@ -185,3 +185,16 @@ def test_points_that_differ_only_in_the_flown_plant_share_one_design(monkeypatch
     heavier = short({"design_plant": {"mass": 0.6}}, duration=0.1)
     assert design_key(config) != design_key(heavier)
     assert design_key(config) == design_key(short({"design_plant": {"mass": 0.5}, "plant": {"mass": 0.7}}, duration=0.1))
+
+
+def test_rotor_and_disturbance_metrics_have_columns(tmp_path):
+    from poledrone.results.table import read_rows
+
+    config = short({"actuators": {"kind": "rotors", "time_constant": 0.005},
+                    "disturbances": {"wind": {"force": [0.2, 0.0, 0.0]}}}, duration=0.2)
+    out = run_sweep(config, options=SweepOptions(grid=("plant.mass=0.5,0.55",), out=tmp_path, workers=1),
+                    reporter=Quiet())
+    header, rows = read_rows(tmp_path / "metrics.csv")
+    for name in ("max_rotor_thrust_N", "saturation_fraction", "max_disturbance_force_N"):
+        assert name in header
+    assert len(out.rows) == 2 and all(float(r["max_disturbance_force_N"]) == pytest.approx(0.2) for r in rows)

@@ -129,3 +129,34 @@ def test_cli_robustness_bad_config(tmp_path):
     bad.write_text("plant: {mass: -1}\n")
     result = runner.invoke(app, ["robustness", str(bad), "--linear-only"])
     assert result.exit_code == 2 and "plant.mass" in result.output
+
+
+def test_pick_retuned_applies_its_rule(tmp_path):
+    import importlib.util
+
+    from conftest import ROOT
+
+    spec = importlib.util.spec_from_file_location("pick_retuned", ROOT / "results" / "robustness" / "pick_retuned.py")
+    pick = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pick)
+    table = tmp_path / "metrics.csv"
+    table.write_text(
+        "id,controller.state_weights.wx,rms_position_error_m,saturation_fraction,delay_margin_s,motor_lag_margin_s,status,error\n"
+        "a,1.5,nan,0.98,0.0073,0.012,pole_dropped,dropped\n"      # best margin, but it failed
+        "b,2,0.0026,0.0087,0.0072,0.013,completed,\n"             # completed, saturates too often
+        "c,3,0.0027,0.0019,0.0068,0.016,completed,\n"             # the pick
+        "d,30,0.06,0.0,0.0024,0.039,completed,\n"                 # tracks worse than the thesis
+        "e,50,0.048,0.0,0.0017,0.044,completed,\n")
+    assert pick.pick(table)["id"] == "c"
+
+
+def test_vehicle_table_cells(thesis):
+    from poledrone.report.ladder import Scenario
+    from poledrone.report.robustness_md import vehicle_table
+
+    config, m = thesis
+    ok = trial(math.nan)
+    dropped = trial(math.nan, "pole_dropped", end=0.5)
+    r = rb.DesignRobustness("d", config, m, (), (), vehicle=((Scenario("s1", ()), ok), (Scenario("s2", ()), dropped)))
+    lines = vehicle_table([r])
+    assert lines[2].startswith("| s1 | completed") and "**pole_dropped** at 0.5 s" in lines[3]

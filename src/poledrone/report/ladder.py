@@ -160,3 +160,28 @@ EFFECTS: tuple[Effect, ...] = (
            (0.05, 0.1, 0.2, 0.4, 0.8, 1.6), False,
            lambda c, v: [_pinned_design(c), f"plant.pole_mass={v!r}", "plant.pole_kind=uniform_rod"]),
 )
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """The effects together, as a real vehicle has them (a row of the report's vehicle table)."""
+
+    name: str
+    overrides: tuple[str, ...]
+
+
+_ROTORS = f"actuators={{{HUMMINGBIRD_ROTORS}, max_rotor_thrust: 12.5, time_constant: 0.005}}"
+VEHICLE: tuple[Scenario, ...] = (
+    Scenario("Hummingbird rotors (12.5 N per rotor, 5 ms lag)", (_ROTORS,)),
+    Scenario("rotors, 500 Hz controller", (_ROTORS, "controller.sample_time=0.002")),
+    Scenario("rotors, 500 Hz, 5 ms latency", (_ROTORS, "controller.sample_time=0.002", "controller.delay=0.005")),
+    Scenario("rotors, 500 Hz, 10 ms latency", (_ROTORS, "controller.sample_time=0.002", "controller.delay=0.01")),
+    Scenario("rotors, 500 Hz, 5 ms latency, 0.5 N wind",
+             (_ROTORS, "controller.sample_time=0.002", "controller.delay=0.005", "disturbances.wind.force=[0.5, 0.0, 0.0]")),
+)
+
+
+def fly_vehicle(config: ExperimentConfig) -> tuple[tuple[Scenario, Trial], ...]:
+    """``config`` flown under each :data:`VEHICLE` scenario."""
+    return tuple((sc, fly(config, list(sc.overrides), value=math.nan)) for sc in VEHICLE)
+

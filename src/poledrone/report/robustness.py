@@ -8,7 +8,9 @@ For each design (a config) this computes
    (``INSIDE`` x the margin) and just outside (``OUTSIDE`` x) it, with that effect alone.  The
    margin is confirmed when the inside run completes and the outside run does not;
 3. the **effect ladder** (:mod:`poledrone.report.ladder`): each reality effect alone, increased
-   step by step from below a plausible real value until the run fails.
+   step by step from below a plausible real value until the run fails;
+4. the **vehicle scenarios**: the effects together, as a real vehicle has them (rotors, a sampled
+   controller, latency, wind), since effects that each fly alone can fail together.
 
 Every verdict is computed from the runs; the report (:mod:`poledrone.report.robustness_md`)
 prints the numbers it is computed from.
@@ -25,7 +27,7 @@ from ..config.loader import resolved_dict
 from ..config.schema import ExperimentConfig
 from ..control.design import design as make_design
 from ..control.margins import Margins, margins_of_design
-from .ladder import EFFECTS, Ladder, Trial, climb, fly
+from .ladder import EFFECTS, Ladder, Scenario, Trial, climb, fly, fly_vehicle
 
 INSIDE = 0.95   # x margin: expected to complete
 OUTSIDE = 1.05  # x margin: expected to fail
@@ -60,13 +62,14 @@ class Confirmation:
 
 @dataclass(frozen=True)
 class DesignRobustness:
-    """Margins, confirmations and effect ladders of one design."""
+    """Margins, confirmations, effect ladders and the vehicle scenarios of one design."""
 
     name: str
     config: ExperimentConfig
     margins: Margins
     confirmations: tuple[Confirmation, ...]
     ladders: tuple[Ladder, ...]
+    vehicle: tuple[tuple[Scenario, Trial], ...] = ()
 
     @property
     def breaks_first(self) -> Ladder | None:
@@ -99,6 +102,7 @@ class DesignRobustness:
                                "outside": c.outside.as_dict(), "confirmed": c.confirmed}
                               for c in self.confirmations],
             "ladder": [lad.as_dict() for lad in self.ladders],
+            "vehicle": [{"scenario": sc.name, "overrides": list(sc.overrides), **t.as_dict()} for sc, t in self.vehicle],
             "breaks_first": None if first is None else {"effect": first.effect.name, "at": first.breaks_at,
                                                         "unit": first.effect.unit, "severity": first.severity},
         }
@@ -191,7 +195,8 @@ def assess(config: ExperimentConfig, *, nonlinear: bool = True) -> DesignRobustn
         return DesignRobustness(name=config.name, config=config, margins=margins, confirmations=(), ladders=())
     return DesignRobustness(name=config.name, config=config, margins=margins,
                             confirmations=confirm(config, margins),
-                            ladders=tuple(climb(config, effect) for effect in EFFECTS))
+                            ladders=tuple(climb(config, effect) for effect in EFFECTS),
+                            vehicle=fly_vehicle(config))
 
 
 def robustness(configs: list[ExperimentConfig], *, nonlinear: bool = True) -> list[DesignRobustness]:

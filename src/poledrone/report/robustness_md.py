@@ -152,9 +152,35 @@ def render(designs: list[DesignRobustness], *, command: str, figures: list[str] 
               "hurts as it shrinks); the smallest severity is the effect that breaks the design first.", ""]
     for r in designs:
         lines += [f"### {r.name}", "", *ladder_table(r), "", first_to_break(r), ""]
+    if designs and designs[0].vehicle:
+        lines += ["## The effects together", "",
+                  "Effects that each fly alone can fail together (a lag on top of saturated rotors, latency on top "
+                  "of a sample-and-hold). Each design flown on the thesis circle under a real vehicle's effects at "
+                  "once; a cell is the run's status, with the radius error when it completed and the share of "
+                  "logged samples with a rotor command at a bound.", "",
+                  *vehicle_table(designs), ""]
+        for r in designs:
+            flew = [sc.name for sc, t in r.vehicle if t.status == "completed"]
+            lines.append(f"- {r.name}: flies {len(flew)} of {len(r.vehicle)} scenarios"
+                         + when(bool(flew), f" (the hardest it flies: {flew[-1]})", "") + ".")
+        lines.append("")
     if figures:
         lines += ["## Figures", "", *[f"![{name}]({name})" for name in figures], ""]
     return "\n".join(lines)
+
+
+def vehicle_table(designs: list[DesignRobustness]) -> list[str]:
+    """Scenarios down, designs across; a cell is the status (and the radius error when completed)."""
+    out = ["| scenario | " + " | ".join(r.name for r in designs) + " |", "|---" * (len(designs) + 1) + "|"]
+    for k, (scenario, _) in enumerate(designs[0].vehicle):
+        cells = []
+        for r in designs:
+            t = r.vehicle[k][1]
+            sat = when(math.isfinite(t.saturation_fraction), f", rotors at a bound {fmt(100 * t.saturation_fraction)} % of the time")
+            cells.append(f"completed, radius error {fmt(t.radius_error_pct)} %{sat}" if t.status == "completed"
+                         else f"**{t.status}** at {fmt(t.end_time_s, 3)} s{sat}")
+        out.append(f"| {scenario.name} | " + " | ".join(cells) + " |")
+    return out
 
 
 def ladder_rows(designs: list[DesignRobustness]) -> dict[str, list[tuple[str, float, float]]]:
