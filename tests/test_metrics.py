@@ -201,3 +201,13 @@ def test_circle_phase_lag_is_a_circular_mean(first, second, expected):
     got = m.phase_lag_deg
     assert_allclose(min(abs(got - expected), abs(abs(got - expected) - 360.0)), 0.0, atol=0.05)
     assert_allclose(m.mean_radius_m, 0.4, rtol=1e-9)
+
+
+def test_a_diverging_run_gives_metrics_without_warnings(recwarn):
+    from poledrone.config.loader import load_config
+    from poledrone.experiment import run_experiment
+    from conftest import CONFIGS
+
+    out = run_experiment(load_config(CONFIGS / "lqr_circle.yaml", overrides=["controller.delay=0.001"]), write=False)
+    assert out.result.status == "diverged"
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]

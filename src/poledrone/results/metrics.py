@@ -104,7 +104,16 @@ def circular_mean_deg(angle_rad: np.ndarray) -> float:
 
 
 def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
-    """Compute :class:`Metrics` from a run's traces."""
+    """Compute :class:`Metrics` from a run's traces.
+
+    A run that diverged logs huge values before the non-finite step; squaring them overflows to
+    inf, which is the right metric (an infinite control energy), not a warning for the user.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _metrics(result, config=config)
+
+
+def _metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
     t, x = result.time, result.states
     L = config.plant.pole_length
     a, b = x[:, IDX["a"]], x[:, IDX["b"]]
