@@ -204,10 +204,14 @@ def test_circle_phase_lag_is_a_circular_mean(first, second, expected):
 
 
 def test_a_diverging_run_gives_metrics_without_warnings(recwarn):
+    import dataclasses
+
+    from conftest import CONFIGS
     from poledrone.config.loader import load_config
     from poledrone.experiment import run_experiment
-    from conftest import CONFIGS
 
-    out = run_experiment(load_config(CONFIGS / "lqr_circle.yaml", overrides=["controller.delay=0.001"]), write=False)
-    assert out.result.status == "diverged"
+    out = run_experiment(load_config(CONFIGS / "circle.yaml", overrides=["simulation.duration=0.5"]), write=False)
+    blown = dataclasses.replace(out.result, du=out.result.du * 1e200)  # the last logged steps of a blow-up
+    m = compute_metrics(blown, config=out.config)
+    assert m.control_energy == float("inf")
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
