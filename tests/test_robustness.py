@@ -160,3 +160,16 @@ def test_vehicle_table_cells(thesis):
     r = rb.DesignRobustness("d", config, m, (), (), vehicle=((Scenario("s1", ()), ok), (Scenario("s2", ()), dropped)))
     lines = vehicle_table([r])
     assert lines[2].startswith("| s1 | completed") and "**pole_dropped** at 0.5 s" in lines[3]
+
+
+def test_tracking_needs_a_completed_run_near_the_radius():
+    from dataclasses import replace
+
+    from poledrone.report.robustness_md import TRACKS_PCT, tracks
+
+    good = replace(trial(0.0), radius_error_pct=-7.4)
+    assert tracks(good)
+    assert not tracks(replace(good, radius_error_pct=224.0))  # completed, but the circle is lost
+    assert not tracks(replace(good, status="pole_dropped"))
+    assert not tracks(replace(good, radius_error_pct=math.nan))
+    assert tracks(replace(good, radius_error_pct=-TRACKS_PCT))

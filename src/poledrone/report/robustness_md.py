@@ -159,14 +159,24 @@ def render(designs: list[DesignRobustness], *, command: str, figures: list[str] 
                   "once; a cell is the run's status, with the radius error when it completed and the share of "
                   "logged samples with a rotor command at a bound.", "",
                   *vehicle_table(designs), ""]
+        lines += [f"A design *tracks* a scenario when its run completes with |radius error| <= {fmt(TRACKS_PCT)} %.", ""]
         for r in designs:
-            flew = [sc.name for sc, t in r.vehicle if t.status == "completed"]
-            lines.append(f"- {r.name}: flies {len(flew)} of {len(r.vehicle)} scenarios"
-                         + when(bool(flew), f" (the hardest it flies: {flew[-1]})", "") + ".")
+            done = [sc.name for sc, t in r.vehicle if t.status == "completed"]
+            tracked = [sc.name for sc, t in r.vehicle if tracks(t)]
+            lines.append(f"- {r.name}: completes {len(done)} of {len(r.vehicle)} scenarios and tracks {len(tracked)}"
+                         + when(bool(tracked), f" (the last it tracks: {tracked[-1]})", "") + ".")
         lines.append("")
     if figures:
         lines += ["## Figures", "", *[f"![{name}]({name})" for name in figures], ""]
     return "\n".join(lines)
+
+
+TRACKS_PCT = 20.0  # |radius error| at most this, in %, for a completed run to count as tracking the circle
+
+
+def tracks(t) -> bool:
+    """A run that completed and kept the circle's radius within :data:`TRACKS_PCT`."""
+    return t.status == "completed" and math.isfinite(t.radius_error_pct) and abs(t.radius_error_pct) <= TRACKS_PCT
 
 
 def vehicle_table(designs: list[DesignRobustness]) -> list[str]:
