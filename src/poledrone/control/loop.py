@@ -123,8 +123,15 @@ def is_schur(M: np.ndarray) -> bool:
 
 
 def zoh(A: np.ndarray, B: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact ZOH over ``t`` seconds: ``Phi = e^{A t}``, ``Gamma = int_0^t e^{A s} ds B``."""
+    """Exact ZOH over ``t`` seconds: ``Phi = e^{A t}``, ``Gamma = int_0^t e^{A s} ds B``.
+
+    The one discretization of the project: the simulator's sampled controller and observer
+    (:mod:`poledrone.sim.loop`) and the sampled loop of the margins use it (for a state-space
+    block, C and D are unchanged by ZOH, as in ``scipy.signal.cont2discrete(..., "zoh")``).
+    """
     n, m = B.shape
+    if n == 0:
+        return np.asarray(A, float).copy(), np.asarray(B, float).copy()
     E = scipy.linalg.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * t)
     return E[:n, :n], E[:n, n:]
 
@@ -174,9 +181,7 @@ def sampled_loop(A, B, Ac, Bc, Cc, Dc, *, Ts: float, delay: float = 0.0) -> np.n
     nx, m = B.shape
     nc = np.asarray(Ac).shape[0] if np.asarray(Ac).size else 0
     if nc:
-        from scipy.signal import cont2discrete  # heavy import: only when a sampled loop is asked for
-
-        Acd, Bcd, Ccd, Dcd, _ = cont2discrete((Ac, Bc, Cc, Dc), Ts, method="zoh")
+        (Acd, Bcd), Ccd, Dcd = zoh(np.asarray(Ac, float), np.asarray(Bc, float), Ts), np.asarray(Cc, float), Dc
     else:
         Acd, Bcd, Ccd, Dcd = np.zeros((0, 0)), np.zeros((0, nx)), np.zeros((m, 0)), Dc
     n_whole = int(math.floor(delay / Ts + 1e-12))

@@ -233,7 +233,7 @@ class SampleTimeMargin:
     delay_samples: float
     delay: float
     tol: float
-    method: str = ("controller discretized with scipy.signal.cont2discrete(method='zoh'), plant exact "
+    method: str = ("controller discretized exactly (ZOH, as the simulator's sampled controller), plant exact "
                    "ZOH; du_k = Cd c_k + Dd e_k applied over [k Ts, (k+1) Ts) after the extra delay "
                    "(whole samples as buffer states, the fractional part by splitting the held "
                    "interval = modified z-transform); stable iff spectral radius < 1; log-grid scan "

@@ -20,10 +20,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import expm
 
 from ..config.schema import ExperimentConfig, IdealActuators, RotorActuators, whole_steps
 from ..control.design import Design
+from ..control.loop import zoh
 from ..model.names import IDX, N_STATES
 from ..model.plant import hover, plant_vector
 from . import kernel
@@ -90,17 +90,6 @@ class LoopMatrices:
     @property
     def n_ctrl(self) -> int:
         return self.Ac.shape[0]
-
-
-def zoh(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact discretization of dx/dt = A x + B u with u held over T s: (Ad, Bd)."""
-    n, m = B.shape
-    if n == 0:
-        return A.copy(), B.copy()
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = A, B
-    E = expm(M * T)
-    return E[:n, :n], E[:n, n:]
 
 
 def loop_matrices(config: ExperimentConfig, design: Design) -> LoopMatrices:
