@@ -21,7 +21,7 @@ def ladder_figure(rows: dict[str, list[tuple[str, float, float]]]):
     effects = [name for name, _, _ in rows[designs[0]]]
     width = 0.8 / len(designs)
     with style():
-        fig = new_figure(figsize=(9.0, 4.8))
+        fig = new_figure(figsize=(10.5, 4.8))
         ax = fig.subplots()
         y = np.arange(len(effects))
         for k, design in enumerate(designs):
@@ -37,7 +37,7 @@ def ladder_figure(rows: dict[str, list[tuple[str, float, float]]]):
         ax.set_yticks(y, [e.split(" (")[0] for e in effects])
         ax.invert_yaxis()
         ax.set_xlabel("breaking value / plausible real value (hatched: did not break up to this)")
-        ax.legend(loc="lower right", fontsize="small")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
         ax.set_title("Which effect breaks each design first (the thesis circle, each effect alone)", fontsize="medium")
     return fig
 
