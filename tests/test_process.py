@@ -54,7 +54,10 @@ def test_failed_run_exits_1_with_its_error_line_when_stdout_is_closed(tmp_path):
     proc = _closed_stdout_run(["run", str(CONFIGS / "circle.yaml"), *FAILING, "--out", str(tmp_path / "r.h5")],
                               tmp_path)
     assert proc.returncode == 1, proc.stderr
-    assert proc.stderr.splitlines() == ["error: run pole_dropped: pole dropped past 0.01 deg at t = 0.082 s"]
+    from poledrone.sim.numba_cache import COMPILE_MESSAGE
+
+    lines = [line for line in proc.stderr.splitlines() if line != COMPILE_MESSAGE]  # a cold cache says so first
+    assert lines == ["error: run pole_dropped: pole dropped past 0.01 deg at t = 0.082 s"]
 
 
 def test_regression_exits_1_when_stdout_is_closed(tmp_path):

@@ -116,5 +116,10 @@ def disk_margins(A, B, Ac, Bc, Cc, Dc, *, omega: np.ndarray | None = None,
         Ai = A_ol + B_ol @ others @ C_ol  # the other loops closed (u_j = du_j)
         Li = control.ss(Ai, B_ol[:, [i]], -C_ol[[i], :], 0)
         per_loop.append(_disk(Li, omega, i))
-    all_loops = _disk(control.ss(A_ol, B_ol, -C_ol, np.zeros((m, m))), omega, "all")
+    try:
+        all_loops = _disk(control.ss(A_ol, B_ol, -C_ol, np.zeros((m, m))), omega, "all")
+    except control.ControlMIMONotImplemented:  # slycot is a dependency; a partial install lacks it
+        from .design import DesignError
+
+        raise DesignError("the all-loops disk margin needs slycot (SLICOT's mu bound): pip install slycot") from None
     return DiskMargins(per_loop=tuple(per_loop), all_loops=all_loops)
