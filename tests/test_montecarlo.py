@@ -75,7 +75,7 @@ def test_distributions_have_their_moments():
     ("uniform(0, 1)", "takes 3 numbers"),
     ("normal(0, -1, 5)", "std must be >= 0"),
     ("lognormal(-1, 0.1, 5)", "median > 0"),
-    ("truncnormal(0, 1, 50, 60, 5)", "holds no probability"),
+    ("truncnormal(0, 1, 50, 60, 5)", "holds no probability"),  # beyond double precision: Phi(-50) = 0
     ("normal(0, 1, 2.5)", "positive integer"),
     ("uniform(0, nan, 3)", "finite numbers"),
 ])
@@ -198,3 +198,12 @@ def test_rotor_and_disturbance_metrics_have_columns(tmp_path):
     for name in ("max_rotor_thrust_N", "saturation_fraction", "max_disturbance_force_N"):
         assert name in header
     assert len(out.rows) == 2 and all(float(r["max_disturbance_force_N"]) == pytest.approx(0.2) for r in rows)
+
+
+def test_truncnormal_far_in_either_tail():
+    for window in ((7.5, 8.0), (-10.0, -9.0)):
+        values = np.array(parse_values(f"truncnormal(0, 1, {window[0]}, {window[1]}, 2000)", rng=np.random.default_rng(3)))
+        assert values.min() >= window[0] and values.max() <= window[1]
+        # far in a tail the truncated normal hugs the bound nearest the mean (an exponential of rate ~|bound|)
+        near = window[0] if window[0] > 0 else window[1]
+        assert abs(values.mean() - near) < 1.5 / abs(near)  # a uniform draw would be 0.25 and 0.5 off

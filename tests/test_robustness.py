@@ -56,13 +56,31 @@ def test_the_thesis_delay_and_sample_time_margins_are_confirmed(thesis):
     assert sample.confirmed and sample.inside.value < m.sample_time.Ts < sample.outside.value
 
 
-def test_the_thesis_lag_and_mass_margins_are_confirmed(thesis):
+def test_the_thesis_lag_margin_is_confirmed(thesis):
     config, m = thesis
     lag = rb._lag_confirmation(config, m.motor_lag.tau_m)
     assert lag.inside.status == "completed" and lag.outside.status != "completed"
-    mass = rb._mass_confirmation(config, m)
-    assert mass.confirmed
-    assert_allclose([mass.inside.value, mass.outside.value], [rb.INSIDE * m.mass.m_hi, rb.OUTSIDE * m.mass.m_hi])
+    assert_allclose([lag.inside.value, lag.outside.value], [rb.INSIDE * m.motor_lag.tau_m, rb.OUTSIDE * m.motor_lag.tau_m])
+
+
+def test_the_mass_margin_stays_linear_and_says_how_slowly_it_breaks(thesis):
+    # just past the heavier limit the loop's instability is a slow altitude mode: a run cannot show it
+    config, m = thesis
+    d = design(config)
+    outside = rb.mass_growth_rate(config, d, rb.OUTSIDE * m.mass.m_hi)
+    inside = rb.mass_growth_rate(config, d, rb.INSIDE * m.mass.m_hi)
+    assert 0 < outside < 0.05 and inside < 0
+    assert_allclose(rb.mass_growth_rate(config, d, m.mass.m_hi), 0.0, atol=1e-4)
+
+
+def test_robustness_refuses_a_config_that_already_flies_an_effect():
+    from poledrone.config.loader import ConfigError
+
+    for sets in (["controller.delay=0.002"], ["controller.sample_time=0.002"], ["actuators={kind: rotors}"],
+                 ["disturbances.wind.force=[0.1, 0, 0]"], ["actuators={kind: ideal, time_constant: 0.01}"]):
+        with pytest.raises(ConfigError, match="remove"):
+            rb.check_supported(load_config(CONFIGS / "circle.yaml", overrides=sets))
+    rb.check_supported(load_config(CONFIGS / "circle.yaml"))  # the plain loop is fine
 
 
 def test_confirmed_needs_both_runs():
@@ -87,7 +105,11 @@ def test_ladder_severity_and_the_first_to_break(thesis):
     assert "latency breaks d first: at 0.002 s, 0.2x" in first_to_break(r)
     assert "would not fly" in first_to_break(r)
     r2 = rb.DesignRobustness("d", config, m, (), (never, b))
-    assert "would not fly" not in first_to_break(r2) and "3.12x" in first_to_break(r2)
+    assert "would not fly" not in first_to_break(r2) and "1/3.12 of the plausible 12.5 N" in first_to_break(r2)
+    from poledrone.report.robustness_md import _ladder_verdict
+
+    assert _ladder_verdict(b) == "survives the plausible value, breaks at 1/3.12 of it"
+    assert _ladder_verdict(Ladder(shrink, (trial(12.5), trial(6.0)))) == "flies every value tried (down to 6 N)"
     assert "No effect" in first_to_break(rb.DesignRobustness("d", config, m, (), (never,)))
 
 
@@ -173,3 +195,13 @@ def test_tracking_needs_a_completed_run_near_the_radius():
     assert not tracks(replace(good, status="pole_dropped"))
     assert not tracks(replace(good, radius_error_pct=math.nan))
     assert tracks(replace(good, radius_error_pct=-TRACKS_PCT))
+
+
+def test_linear_only_report_has_no_nonlinear_sections(tmp_path):
+    out = tmp_path / "r.md"
+    result = runner.invoke(app, ["robustness", str(CONFIGS / "circle.yaml"), "--linear-only", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    text = out.read_text()
+    assert "## Margins of the linearized loop" in text and "## Margins against a real vehicle" in text
+    for absent in ("## Nonlinear confirmation", "## The effect ladder", "## The effects together", "margins confirmed"):
+        assert absent not in text

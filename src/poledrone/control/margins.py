@@ -210,7 +210,8 @@ def motor_lag_margin(A, B, Ac, Bc, Cc, Dc, *, tol: float = 1e-6,
         return is_hurwitz(A_ol + B_ol @ C_ol) if t == 0 else is_hurwitz(lag_loop(A_ol, B_ol, C_ol, t))
 
     br = scan_bisect(stable, grid, tol=tol)
-    return LagMargin(tau_m=br.stable, bracket=(br.stable, br.unstable), tol=tol)
+    tau_m = br.stable if math.isfinite(br.unstable) else math.inf  # stable on the whole grid: no margin found
+    return LagMargin(tau_m=tau_m, bracket=(br.stable, br.unstable), tol=tol)
 
 
 # --------------------------------------------------------------------------- sample time
@@ -263,7 +264,7 @@ def max_sample_time(A, B, Ac, Bc, Cc, Dc, *, tol: float = 1e-6, delay_samples: f
         return is_schur(sampled_loop(A, B, Ac, Bc, Cc, Dc, Ts=Ts, delay=delay + delay_samples * Ts))
 
     br = scan_bisect(stable, grid, tol=tol)
-    return SampleTimeMargin(Ts=br.stable, bracket=(br.stable, br.unstable),
+    return SampleTimeMargin(Ts=br.stable if math.isfinite(br.unstable) else math.inf, bracket=(br.stable, br.unstable),
                             delay_samples=delay_samples, delay=delay, tol=tol)
 
 
@@ -323,7 +324,8 @@ def mass_range(plant_at: Callable[[float], tuple[np.ndarray, np.ndarray]], Ac, B
     up = scan_bisect(stable, design_mass * np.geomspace(1, max_factor, points), tol=tol)
     return MassRange(design_mass=design_mass, m_lo=down.stable, m_hi=up.stable,
                      bracket_lo=(down.stable, down.unstable), bracket_hi=(up.stable, up.unstable),
-                     lo_found=math.isfinite(down.unstable), hi_found=math.isfinite(up.unstable), tol=tol)
+                     lo_found=math.isfinite(down.unstable) and math.isfinite(down.stable),
+                     hi_found=math.isfinite(up.unstable) and math.isfinite(up.stable), tol=tol)
 
 
 # --------------------------------------------------------------------------- all of them
@@ -350,14 +352,34 @@ class Margins:
     disk: DiskMargins
     mass: MassRange | None
     runtime: dict = field(default_factory=dict)
+    sample_time_with_lag: SampleTimeMargin | None = None  # with a first-order lag of ``lag_s`` on every input
+    lag_s: float | None = None
 
     def to_dict(self) -> dict:
         """Plain JSON-able data (non-finite floats as the strings 'inf' / '-inf' / 'nan')."""
         return _jsonable(asdict(self))
 
 
+def lagged_plant(A, B, Ac, Bc, Cc, Dc, *, tau_m: float) -> tuple[np.ndarray, ...]:
+    """The loop with a first-order lag ``1 / (tau_m s + 1)`` (s) on each plant input folded into the plant.
+
+    Returns
+    -------
+    A, B, Ac, Bc, Cc, Dc of the same loop with the plant state ``[x; u_act]``; the controller still
+    sees ``x`` only (zero columns on ``u_act``).
+    """
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    n, m = B.shape
+    A_l = np.block([[A, B], [np.zeros((m, n)), -np.eye(m) / tau_m]])
+    B_l = np.vstack([np.zeros((n, m)), np.eye(m) / tau_m])
+    Bc = np.asarray(Bc, float).reshape(-1, n)
+    return A_l, B_l, Ac, np.hstack([Bc, np.zeros((Bc.shape[0], m))]), Cc, np.hstack([np.asarray(Dc, float),
+                                                                                   np.zeros((m, m))])
+
+
 def compute_margins(A, B, Ac, Bc, Cc, Dc, *, plant_at=None, design_mass: float | None = None,
-                    tol: float = 1e-6) -> Margins:
+                    tol: float = 1e-6,
+                    lag_s: float | None = None) -> Margins:
     """Every margin of one loop; ``plant_at`` and ``design_mass`` enable the mass range.
 
     Parameters
@@ -376,7 +398,12 @@ def compute_margins(A, B, Ac, Bc, Cc, Dc, *, plant_at=None, design_mass: float |
         return out
 
     loop = (A, B, Ac, Bc, Cc, Dc)
+    with_lag = None
+    if lag_s is not None and lag_s > 0:
+        with_lag = timed("sample_time_with_lag", max_sample_time, *lagged_plant(A, B, Ac, Bc, Cc, Dc, tau_m=lag_s),
+                         tol=tol)
     return Margins(
+        sample_time_with_lag=with_lag, lag_s=lag_s,
         delay=timed("delay", delay_margin, *loop, tol=tol),
         motor_lag=timed("motor_lag", motor_lag_margin, *loop, tol=tol),
         sample_time=timed("sample_time", max_sample_time, *loop, tol=tol),
@@ -391,7 +418,8 @@ def compute_margins(A, B, Ac, Bc, Cc, Dc, *, plant_at=None, design_mass: float |
 
 
 
-def margins_of_design(design, *, design_plant: PlantParams, plant: PlantParams, tol: float = 1e-6) -> Margins:
+def margins_of_design(design, *, design_plant: PlantParams, plant: PlantParams, tol: float = 1e-6,
+                      lag_s: float | None = None) -> Margins:
     """Every margin of a designed loop: the design's linearization and controller, and the range
     of flown masses (``plant`` with its mass varied from ``design_plant.mass``, everything else kept).
 
@@ -401,6 +429,7 @@ def margins_of_design(design, *, design_plant: PlantParams, plant: PlantParams, 
     design_plant : the plant the design was made on (its mass is the scan's centre)
     plant : the flown plant
     tol : relative tolerance of every margin
+    lag_s : s, also the largest sample time with this motor lag on every input
     """
 
     def plant_at(mass: float):
@@ -408,7 +437,7 @@ def margins_of_design(design, *, design_plant: PlantParams, plant: PlantParams, 
         return lin.A, lin.B
 
     return compute_margins(design.linear.A, design.linear.B, *design.controller_ss(), plant_at=plant_at,
-                           design_mass=design_plant.mass, tol=tol)
+                           design_mass=design_plant.mass, tol=tol, lag_s=lag_s)
 
 
 SWEEP_MARGINS = ("delay_margin_s", "motor_lag_margin_s")  # the columns ``poledrone sweep --margins`` adds

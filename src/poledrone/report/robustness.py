@@ -4,9 +4,10 @@ For each design (a config) this computes
 
 1. its **margins** from the linearized loop (:mod:`poledrone.control.margins`): common input
    delay, first-order motor lag, ZOH sample time, disk margins, and the range of flown masses;
-2. a **nonlinear confirmation** of each finite margin: the thesis circle flown just inside
-   (``INSIDE`` x the margin) and just outside (``OUTSIDE`` x) it, with that effect alone.  The
-   margin is confirmed when the inside run completes and the outside run does not;
+2. a **nonlinear confirmation** of each finite time margin (delay, sample time, lag): the
+   config's reference flown just inside (``INSIDE`` x the margin) and just outside (``OUTSIDE`` x)
+   it, with that effect alone.  The margin is confirmed when the inside run completes and the
+   outside run does not.  The mass margin stays linear (:func:`mass_growth_rate` says why);
 3. the **effect ladder** (:mod:`poledrone.report.ladder`): each reality effect alone, increased
    step by step from below a plausible real value until the run fails;
 4. the **vehicle scenarios**: the effects together, as a real vehicle has them (rotors, a sampled
@@ -18,15 +19,19 @@ prints the numbers it is computed from.
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable
 
-from ..config.loader import resolved_dict
+import numpy as np
+
+from ..config.errors import ConfigError
 from ..config.schema import ExperimentConfig
 from ..control.design import design as make_design
+from ..control.loop import open_loop
 from ..control.margins import Margins, margins_of_design
+from ..model.plant import linearize
 from .ladder import EFFECTS, Ladder, Scenario, Trial, climb, fly, fly_vehicle
 
 INSIDE = 0.95   # x margin: expected to complete
@@ -35,7 +40,7 @@ STEPS_PER_MARGIN = 40   # a time margin is resolved with dt = margin / STEPS_PER
 DELAY_DURATION_S = 5.0  # confirmations of fast (delay, sample time) instabilities
 MAX_CONFIRM_STEPS = 1_000_000  # a very small margin (the plain LQR's: 2 s at 2 us) shortens the run instead
 LAG_DURATION_S = 60.0   # the lag's instability grows slowly (about 0.3 1/s just past the thesis margin)
-MASS_DURATION_S = 30.0
+PLAUSIBLE_LAG_S = next(e.plausible for e in EFFECTS if e.name.startswith("motor lag"))  # s, the margins' lag
 
 
 @dataclass(frozen=True)
@@ -70,6 +75,7 @@ class DesignRobustness:
     confirmations: tuple[Confirmation, ...]
     ladders: tuple[Ladder, ...]
     vehicle: tuple[tuple[Scenario, Trial], ...] = ()
+    mass_growth: float = math.nan  # 1/s, the linear loop's growth rate at OUTSIDE x the heavier mass limit
 
     @property
     def breaks_first(self) -> Ladder | None:
@@ -96,7 +102,10 @@ class DesignRobustness:
                 },
                 "mass_kg": {"design": m.mass.design_mass, "low": m.mass.m_lo if m.mass.lo_found else None,
                             "high": m.mass.m_hi if m.mass.hi_found else None,
-                            "scanned": [m.mass.bracket_lo[0], m.mass.bracket_hi[0]]},
+                            "scanned": [m.mass.bracket_lo[0], m.mass.bracket_hi[0]],
+                            "growth_rate_outside_1_per_s": self.mass_growth},
+                "max_sample_time_with_lag_s": None if m.sample_time_with_lag is None else m.sample_time_with_lag.Ts,
+                "lag_s": m.lag_s,
             },
             "confirmations": [{"margin": c.margin, "value": c.value, "inside": c.inside.as_dict(),
                                "outside": c.outside.as_dict(), "confirmed": c.confirmed}
@@ -151,7 +160,6 @@ def confirm(config: ExperimentConfig, margins: Margins) -> tuple[Confirmation, .
         _time_confirmation(config, margin="max_sample_time_s", value=margins.sample_time.Ts,
                            key="controller.sample_time", duration=DELAY_DURATION_S),
         _lag_confirmation(config, margins.motor_lag.tau_m),
-        _mass_confirmation(config, margins),
     ]
     return tuple(c for c in out if c is not None)
 
@@ -165,21 +173,35 @@ def _lag_confirmation(config: ExperimentConfig, tau_m: float) -> Confirmation | 
     return Confirmation(margin="motor_lag_s", value=tau_m, inside=runs[0], outside=runs[1])
 
 
-def _mass_confirmation(config: ExperimentConfig, margins: Margins) -> Confirmation | None:
-    """The heavier end of the mass range (the lighter end, when found, is below any real drone)."""
-    m = margins.mass
-    if not m.hi_found:
-        return None
-    design_plant = resolved_dict(config).get("design_plant", resolved_dict(config)["plant"])
-    pin = f"design_plant={_flow(design_plant)}"
-    runs = [fly(config, [pin, f"plant.mass={f * m.m_hi!r}", f"simulation.duration={MASS_DURATION_S!r}"],
-                value=f * m.m_hi) for f in (INSIDE, OUTSIDE)]
-    return Confirmation(margin="max_mass_kg", value=m.m_hi, inside=runs[0], outside=runs[1])
+def mass_growth_rate(config: ExperimentConfig, design, mass: float) -> float:
+    """Max real part (1/s) of the linear loop's eigenvalues with the flown mass ``mass`` (kg), the design fixed.
+
+    The mass margin is a linear result only: just past it the loop's instability is a slow
+    altitude mode (for the thesis design about 0.01 1/s at 1.05 x the limit, an e-fold of some
+    90 s), which no run of a reasonable length shows; the report prints this rate instead of a
+    confirmation.
+    """
+    lin = linearize(dataclasses.replace(config.plant.params(), mass=float(mass)))
+    A_ol, B_ol, C_ol = open_loop(lin.A, lin.B, *design.controller_ss())
+    return float(np.max(np.linalg.eigvals(A_ol + B_ol @ C_ol).real))
 
 
-def _flow(data: dict) -> str:
-    """A mapping as one-line YAML flow (JSON is YAML) for a ``--set`` value."""
-    return json.dumps(data)
+UNSUPPORTED = (
+    ("controller.sample_time", lambda c: c.controller.sample_time is not None),
+    ("controller.delay", lambda c: c.controller.delay > 0),
+    ("controller.feedback: observer", lambda c: c.controller.feedback != "state"),
+    ("actuators (rotors or a lag)", lambda c: c.actuators.kind != "ideal" or c.actuators.time_constant > 0),
+    ("disturbances", lambda c: c.disturbances.active),
+)
+
+
+def check_supported(config: ExperimentConfig) -> None:
+    """The margins are those of the continuous loop with state feedback and ideal actuators: refuse
+    a config that already flies another one (its margins would not be the loop it flies)."""
+    bad = [key for key, test in UNSUPPORTED if test(config)]
+    if bad:
+        raise ConfigError([f"{config.name}: robustness measures the continuous, state-feedback loop with ideal "
+                           f"actuators and adds each effect itself; remove {', '.join(bad)} from the config"])
 
 
 def assess(config: ExperimentConfig, *, nonlinear: bool = True) -> DesignRobustness:
@@ -189,11 +211,16 @@ def assess(config: ExperimentConfig, *, nonlinear: bool = True) -> DesignRobustn
     ------
     DesignError : the design fails
     """
+    check_supported(config)
     d = make_design(config)
-    margins = margins_of_design(d, design_plant=config.model_plant.params(), plant=config.plant.params())
+    margins = margins_of_design(d, design_plant=config.model_plant.params(), plant=config.plant.params(),
+                                lag_s=PLAUSIBLE_LAG_S)
+    m = margins.mass
+    growth = mass_growth_rate(config, d, OUTSIDE * m.m_hi) if m.hi_found else math.nan
     if not nonlinear:
-        return DesignRobustness(name=config.name, config=config, margins=margins, confirmations=(), ladders=())
-    return DesignRobustness(name=config.name, config=config, margins=margins,
+        return DesignRobustness(name=config.name, config=config, margins=margins, confirmations=(), ladders=(),
+                                mass_growth=growth)
+    return DesignRobustness(name=config.name, config=config, margins=margins, mass_growth=growth,
                             confirmations=confirm(config, margins),
                             ladders=tuple(climb(config, effect) for effect in EFFECTS),
                             vehicle=fly_vehicle(config))

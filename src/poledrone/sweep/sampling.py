@@ -101,10 +101,15 @@ def draw(where: str, kind: str, args: str, *, rng: np.random.Generator, max_valu
         mean, std, low, high = params
         if std <= 0 or not low < high:
             raise ConfigError([f"{where}: needs std > 0 and low < high (got std {std:g}, [{low:g}, {high:g}])"])
-        p_lo, p_hi = _ndtr(np.array([(low - mean) / std, (high - mean) / std]))
-        if not p_hi - p_lo > 1e-12:
+        a, b = (low - mean) / std, (high - mean) / std
+        flip = a > 0  # a window in the upper tail: draw its mirror in the lower tail, where ndtr keeps its digits
+        if flip:
+            a, b = -b, -a
+        p_lo, p_hi = _ndtr(np.array([a, b]))
+        if not (p_hi > p_lo and p_hi - p_lo > 1e-300):
             raise ConfigError([f"{where}: [{low:g}, {high:g}] holds no probability of normal({mean:g}, {std:g})"])
-        values = np.clip(mean + std * _ndtri(rng.uniform(p_lo, p_hi, n)), low, high)
+        z = _ndtri(rng.uniform(p_lo, p_hi, n))
+        values = np.clip(mean + std * (-z if flip else z), low, high)
     out = [float(v) for v in values]
     if not all(math.isfinite(v) for v in out):
         raise ConfigError([f"{where}: gives values that are not finite numbers"])

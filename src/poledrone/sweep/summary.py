@@ -19,12 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..results.table import read_rows
 
 SUMMARY_NAME = "summary.csv"
 CONFIDENCE = 0.95
 PERCENTILES = (5.0, 50.0, 95.0)
-NOT_METRICS = ("id", "status", "error")
 HEADER = ("quantity", "n", "estimate", "low", "high", "interval")
 
 
@@ -119,14 +117,6 @@ def summarize(rows: list[dict[str, str]], *, metrics: tuple[str, ...]) -> MonteC
         quantities.append(Quantity(name, int(values.size), float(p50), float(p5), float(p95),
                                    "5th to 95th percentile of the completed points"))
     return MonteCarloSummary(total=len(rows), completed=len(done), quantities=tuple(quantities))
-
-
-def summarize_table(table: Path, *, swept: tuple[str, ...] = ()) -> MonteCarloSummary:
-    """Summarize a ``metrics.csv`` (the last row of each id counts); ``swept`` columns are not metrics."""
-    header, rows = read_rows(table)
-    latest = {r["id"]: r for r in rows}
-    metrics = tuple(c for c in header if c not in NOT_METRICS and c not in swept)
-    return summarize(list(latest.values()), metrics=metrics)
 
 
 def write_summary(summary: MonteCarloSummary, path: Path) -> Path:
