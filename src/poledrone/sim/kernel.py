@@ -160,12 +160,8 @@ def sample_controller(X, ref, ctl: Controller, obs: Observer, sz: Schedule, w, u
 # --------------------------------------------------------------------------- latency
 @numba.njit(**STAGE)
 def delay(w, buf, stage, n):
-    """w[W_DELAYED:] = the command of RK4 evaluation ``stage - n`` (zero before the first one);
+    """w[W_DELAYED:] = the command of RK4 evaluation ``stage - n`` (zero before the first one), n > 0;
     then store this evaluation's command w[W_CMD:]."""
-    if n == 0:
-        for r in range(N_U):
-            w[W_DELAYED + r] = w[W_CMD + r]
-        return
     slot = stage % n
     for r in range(N_U):
         w[W_DELAYED + r] = buf[slot, r] if stage >= n else 0.0
@@ -174,23 +170,20 @@ def delay(w, buf, stage, n):
 
 # --------------------------------------------------------------------------- actuators
 @numba.njit(**STAGE)
-def actuate(X, ustar, mix, unmix, f_min, f_max, tau, sz: Schedule, w, out):
-    """Thrust and torques the plant receives, w[W_U:], from the delayed du; rotors: mixer inverse,
-    saturation to [f_min, f_max], first-order lag tau (its derivative in out), mixer."""
-    if sz.actuator == ACT_IDEAL:
-        for r in range(N_U):
-            w[W_U + r] = ustar[r] + w[W_DELAYED + r]
-        return
+def rotors(X, ustar, act: Actuators, n_lag, w, src, out):
+    """Thrust and torques the rotors deliver, w[W_U:], for the command u* + w[src:src + 4]: mixer
+    inverse, saturation to [f_min, f_max], first-order lag (its derivative in out), mixer."""
+    mix, unmix, f_min, f_max, tau = act.mix, act.unmix, act.f_min, act.f_max, act.tau
     for r in range(N_U):
-        w[W_V + r] = ustar[r] + w[W_DELAYED + r]
-    lag_at = X.shape[0] - sz.n_lag
+        w[W_V + r] = ustar[r] + w[src + r]
+    lag_at = X.shape[0] - n_lag
     for i in range(N_ROTORS):
         acc = 0.0
         for r in range(N_U):
             acc += unmix[i, r] * w[W_V + r]
         w[W_F_CMD + i] = acc
         sat = min(max(acc, f_min), f_max)
-        if sz.n_lag:
+        if n_lag:
             out[lag_at + i] = (sat - X[lag_at + i]) / tau
             w[W_F + i] = X[lag_at + i]
         else:
@@ -203,12 +196,13 @@ def actuate(X, ustar, mix, unmix, f_min, f_max, tau, sz: Schedule, w, out):
 
 
 # --------------------------------------------------------------------------- one evaluation
-@numba.njit(**JIT)
-def derivative(X, ref, force, stage, p, ctl: Controller, obs: Observer, act: Actuators, sz: Schedule,
-               w, buf, out):
+@numba.njit(**STAGE)
+def evaluate(X, ref, force, stage, p, ctl: Controller, obs: Observer, act: Actuators, sz: Schedule,
+             w, buf, out):
     """dX/dt of the closed loop at RK4 evaluation ``stage``; its signals land in w[W_SIG:].
 
     ``w[W_NOISE:]`` holds the measurement noise and, with a sample time, ``w[W_HELD:]`` the command.
+    Inlined into the integrator's stage loop (one copy); :func:`derivative` is the callable one.
     """
     nc = sz.n_ctrl
     sampled = sz.sample_every > 0
@@ -219,8 +213,16 @@ def derivative(X, ref, force, stage, p, ctl: Controller, obs: Observer, act: Act
         sense(X, w)
         error(X, ref, ctl.observer_feedback, nc, w)
         control_output(X, ctl.C, ctl.D, nc, w, W_CMD)
-    delay(w, buf, stage, sz.delay_stages)
-    actuate(X, ctl.ustar, act.mix, act.unmix, act.f_min, act.f_max, act.tau, sz, w, out)
+    src = W_CMD
+    if sz.delay_stages:  # latency
+        delay(w, buf, stage, sz.delay_stages)
+        src = W_DELAYED
+    ustar = ctl.ustar
+    if sz.actuator == ACT_IDEAL:  # actuators
+        for r in range(N_U):
+            w[W_U + r] = ustar[r] + w[src + r]
+    else:
+        rotors(X, ustar, act, sz.n_lag, w, src, out)
     plant_rhs(X, w[W_U:W_U + N_U], p, force, out)
     at = N_PLANT + nc
     if sampled:
@@ -232,7 +234,7 @@ def derivative(X, ref, force, stage, p, ctl: Controller, obs: Observer, act: Act
             observer_map(X, obs.A, obs.B, at, w, out, at)
     for r in range(N_U):
         w[W_SIG + SIG_CMD + r] = w[W_CMD + r]
-        w[W_SIG + SIG_DELAYED + r] = w[W_DELAYED + r]
+        w[W_SIG + SIG_DELAYED + r] = w[src + r]
         w[W_SIG + SIG_U + r] = w[W_U + r]
     if sz.actuator != ACT_IDEAL:
         for i in range(N_ROTORS):
@@ -240,6 +242,13 @@ def derivative(X, ref, force, stage, p, ctl: Controller, obs: Observer, act: Act
             w[W_SIG + SIG_ROTOR_CMD + i] = w[W_F_CMD + i]
     for k in range(3):
         w[W_SIG + SIG_FORCE + k] = force[k]
+
+
+@numba.njit(**JIT)
+def derivative(X, ref, force, stage, p, ctl: Controller, obs: Observer, act: Actuators, sz: Schedule,
+               w, buf, out):
+    """:func:`evaluate` as a function of its own (for Python callers and the last logged row)."""
+    evaluate(X, ref, force, stage, p, ctl, obs, act, sz, w, buf, out)
 
 
 # --------------------------------------------------------------------------- disturbances
@@ -264,7 +273,8 @@ def _member(X, ref, dt, p, ctl, obs, act, dist, nz, lim, sz, states, signals):
     nt = X.shape[0]
     nsub = sz.nsub
     h = dt / nsub
-    k1 = np.empty(nt); k2 = np.empty(nt); k3 = np.empty(nt); k4 = np.empty(nt); tmp = np.empty(nt)
+    K = np.empty((STAGES, nt))  # RK4's four slopes
+    tmp = np.empty(nt)
     rows = dist.force.shape[0]
     apply_pushes(X, 0, dist.pushes, p, w)
     states[0] = X
@@ -278,21 +288,19 @@ def _member(X, ref, dt, p, ctl, obs, act, dist, nz, lim, sz, states, signals):
         for sub in range(nsub):
             g = step * nsub + sub
             noise_at(g * h, nz.values, nz.channels, nz.sample_times, w)
-            s = STAGES * g
-            derivative(X, ref[2 * g], force, s, p, ctl, obs, act, sz, w, buf, k1)
-            if sub == 0:
-                signals[step] = sig
+            for s in range(STAGES):
+                # evaluation s at X + a_s h k_(s-1): a = 0, 1/2, 1/2, 1 at t + 0, h/2, h/2, h
+                at = X
+                if s > 0:
+                    a = 0.5 * h if s < 3 else h
+                    for i in range(nt):
+                        tmp[i] = X[i] + a * K[s - 1, i]
+                    at = tmp
+                evaluate(at, ref[2 * g + (s + 1) // 2], force, STAGES * g + s, p, ctl, obs, act, sz, w, buf, K[s])
+                if s == 0 and sub == 0:
+                    signals[step] = sig
             for i in range(nt):
-                tmp[i] = X[i] + 0.5 * h * k1[i]
-            derivative(tmp, ref[2 * g + 1], force, s + 1, p, ctl, obs, act, sz, w, buf, k2)
-            for i in range(nt):
-                tmp[i] = X[i] + 0.5 * h * k2[i]
-            derivative(tmp, ref[2 * g + 1], force, s + 2, p, ctl, obs, act, sz, w, buf, k3)
-            for i in range(nt):
-                tmp[i] = X[i] + h * k3[i]
-            derivative(tmp, ref[2 * g + 2], force, s + 3, p, ctl, obs, act, sz, w, buf, k4)
-            for i in range(nt):
-                X[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+                X[i] += h / 6.0 * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
         finite = True
         for i in range(nt):
             if not np.isfinite(X[i]):
@@ -317,7 +325,7 @@ def _member(X, ref, dt, p, ctl, obs, act, dist, nz, lim, sz, states, signals):
     noise_at(g * h, nz.values, nz.channels, nz.sample_times, w)
     if sz.sample_every > 0 and last % sz.sample_every == 0:
         sample_controller(X, ref[2 * g], ctl, obs, sz, w, False)
-    derivative(X, ref[2 * g], dist.force[min(last, rows - 1)], STAGES * g, p, ctl, obs, act, sz, w, buf, k1)
+    derivative(X, ref[2 * g], dist.force[min(last, rows - 1)], STAGES * g, p, ctl, obs, act, sz, w, buf, tmp)
     signals[last] = sig
     return status, n_valid
 
