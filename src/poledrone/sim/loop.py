@@ -182,6 +182,18 @@ def stacked(mats: list[LoopMatrices]) -> dict:
     )
 
 
+def _one(m: LoopMatrices, noise16: np.ndarray) -> tuple:
+    """The kernel's arguments for one evaluation of this loop: ctl, obs, act, schedule, scratch, buffer."""
+    sz = schedule(m, nsub=1, nsteps=0)
+    w = kernel.work(sz.n_ctrl)
+    w[W_NOISE:W_NOISE + N_STATES] = noise16
+    c = np.ascontiguousarray
+    ctl = kernel.Controller(ustar=m.ustar, A=c(m.Ac), B=c(m.Bc), C=c(m.Cc), D=c(m.Dc),
+                            observer_feedback=np.bool_(m.use_obs))
+    act = kernel.Actuators(mix=m.mix, unmix=m.unmix, f_min=float(m.f_min), f_max=float(m.f_max), tau=float(m.tau))
+    return ctl, kernel.Observer(A=c(m.Ao), B=c(m.Bo)), act, sz, w, np.zeros((max(sz.delay_stages, 1), N_U))
+
+
 def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, noise16: np.ndarray,
                            force: np.ndarray | None = None) -> np.ndarray:
     """dX/dt of the closed loop at one instant (for reference solvers and linearization).
@@ -197,37 +209,22 @@ def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, n
     noise16 : (16,) — measurement noise on each state
     force : (3,) — disturbance force, N (default: the loop's force at t = 0)
     """
-    sz = schedule(m, nsub=1, nsteps=0)
-    w = kernel.work(sz.n_ctrl)
-    w[W_NOISE:W_NOISE + N_STATES] = noise16
-    buf = np.zeros((max(sz.delay_stages, 1), N_U))
     out = np.zeros(X.size)
     f = m.force[0] if force is None else np.asarray(force, float)
-    c = np.ascontiguousarray
-    ctl = kernel.Controller(ustar=m.ustar, A=c(m.Ac), B=c(m.Bc), C=c(m.Cc), D=c(m.Dc),
-                            observer_feedback=np.bool_(m.use_obs))
-    act = kernel.Actuators(mix=m.mix, unmix=m.unmix, f_min=float(m.f_min), f_max=float(m.f_max), tau=float(m.tau))
-    kernel.derivative(c(X, dtype=float), np.asarray(ref, float), c(f, dtype=float), 0, m.p, ctl,
-                      kernel.Observer(A=c(m.Ao), B=c(m.Bo)), act, sz, w, buf, out)
+    kernel.derivative(np.ascontiguousarray(X, dtype=float), np.asarray(ref, float),
+                      np.ascontiguousarray(f, dtype=float), 0, m.p, *_one(m, np.asarray(noise16, float)), out)
     return out
 
 
 def fastest_mode(m: LoopMatrices) -> float:
-    """|lambda|max of the loop RK4 integrates, linearized (central differences) at the initial state.
+    """|lambda|max of the loop RK4 integrates (as :func:`closed_loop_derivative` defines it), linearized
+    by central differences at the initial state, reference and noise zero.
 
     Returns inf when the linearization is not finite (the caller refuses such a loop).
     """
-    X0 = m.x0.copy()
-    n = X0.size
+    n = m.x0.size
     J = np.empty((n, n))
-    z3, z16 = np.zeros(3), np.zeros(16)
-    for k in range(n):
-        dx = 1e-6 * max(1.0, abs(X0[k]))
-        xp, xm = X0.copy(), X0.copy()
-        xp[k] += dx
-        xm[k] -= dx
-        J[:, k] = (closed_loop_derivative(m, xp, ref=z3, noise16=z16)
-                   - closed_loop_derivative(m, xm, ref=z3, noise16=z16)) / (2 * dx)
+    kernel.jacobian(m.x0.copy(), np.zeros(3), np.ascontiguousarray(m.force[0]), m.p, *_one(m, np.zeros(N_STATES)), J)
     if not np.all(np.isfinite(J)):
         return float("inf")
     lam = np.linalg.eigvals(J)
