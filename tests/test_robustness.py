@@ -205,3 +205,14 @@ def test_linear_only_report_has_no_nonlinear_sections(tmp_path):
     assert "## Margins of the linearized loop" in text and "## Margins against a real vehicle" in text
     for absent in ("## Nonlinear confirmation", "## The effect ladder", "## The effects together", "margins confirmed"):
         assert absent not in text
+
+
+def test_a_design_that_tracks_no_scenario_renders(thesis):
+    from poledrone.report.ladder import Scenario
+
+    config, m = thesis
+    dropped = trial(math.nan, "pole_dropped", end=0.5)
+    grow = Effect("latency", "s", 0.010, "x", (0.001,), False, lambda c, v: [])
+    r = rb.DesignRobustness("d", config, m, (), (Ladder(grow, (trial(0.001, "diverged"),)),),
+                            vehicle=((Scenario("s1", ()), dropped),))
+    assert "- d: completes 0 of 1 scenarios and tracks 0." in render([r], command="test")

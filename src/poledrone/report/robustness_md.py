@@ -192,7 +192,7 @@ def render(designs: list[DesignRobustness], *, command: str, figures: list[str] 
             done = [sc.name for sc, t in r.vehicle if t.status == "completed"]
             tracked = [sc.name for sc, t in r.vehicle if tracks(t)]
             lines.append(f"- {r.name}: completes {len(done)} of {len(r.vehicle)} scenarios and tracks {len(tracked)}"
-                         + when(bool(tracked), f" (the last it tracks: {tracked[-1]})", "") + ".")
+                         + (f" (the last it tracks: {tracked[-1]})" if tracked else "") + ".")
         lines.append("")
     if figures:
         lines += ["## Figures", "", *[f"![{name}]({name})" for name in figures], ""]
