@@ -1,11 +1,12 @@
 """Benchmark: what the reality effects cost per run (target: at most 1.5x the ideal loop).
 
-The same 15-s circle at dt = 1 ms, the FS-LQR retuned for latency (configs/circle_retuned.yaml,
-which stays stable with all the effects on), flown
+The thesis circle (configs/circle.yaml, 15 s at dt = 1 ms) flown
 
 - ideal: continuous controller, ideal actuators (the thesis's set-up);
-- real: Hummingbird rotors (saturation, 5 ms lag: four more integrated states), a 500 Hz
-  sampled controller (exact ZOH filters, held command), 2 ms of latency, 0.5 N of wind.
+- real: Hummingbird rotors (saturation, 5 ms lag: four more integrated states), a 1 kHz
+  sampled controller (exact ZOH filters, held command), 1 ms of latency, 0.5 N of wind: the
+  effects on at values the thesis design still flies (a run that stops early would be cheaper,
+  so the script refuses a ratio unless both complete).
 
 Each is simulated ``--repeats`` times in one process after a warm-up (numba loaded), as a batch
 of ``--batch`` identical runs (a sweep's batch), and the minimum per-run time is reported.
@@ -21,8 +22,8 @@ import time
 TARGET = 1.5
 REAL = (
     "actuators={kind: rotors, time_constant: 0.005}",
-    "controller.sample_time=0.002",
-    "controller.delay=0.002",
+    "controller.sample_time=0.001",
+    "controller.delay=0.001",
     "disturbances.wind.force=[0.5, 0.0, 0.0]",
 )
 
@@ -48,10 +49,12 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     from poledrone.config.loader import load_config
 
-    base = load_config("configs/circle_retuned.yaml")
-    real = load_config("configs/circle_retuned.yaml", overrides=REAL)
+    base = load_config("configs/circle.yaml")
+    real = load_config("configs/circle.yaml", overrides=REAL)
     t_ideal, s_ideal = per_run(base, batch=args.batch, repeats=args.repeats)
     t_real, s_real = per_run(real, batch=args.batch, repeats=args.repeats)
+    if (s_ideal, s_real) != ("completed", "completed"):
+        raise SystemExit(f"a run did not complete (ideal: {s_ideal}, real: {s_real}): no fair ratio")
     ratio = t_real / t_ideal
     print("reality cost per run (15-s circle, dt 1 ms, min of repeats, batches of "
           f"{args.batch}):")
