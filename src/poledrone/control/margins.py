@@ -1,25 +1,12 @@
 """Margins of a design: delay, motor lag, sample time, disk margins and the flown-mass range.
 
-The loop
---------
-Plant ``x' = A x + B u`` (x (16,), u (4,) deviations from hover), controller from the error
-``e = x - x_ref`` (reference 0 here) to ``du``: ``c' = Ac c + Bc e``, ``du = Cc c + Dc e``,
-and ``u = du``.  Broken at the plant input, the open loop from ``u`` to ``du`` is
-
-    xi' = A_ol xi + B_ol u,   du = C_ol xi,   xi = [x; c],
-    A_ol = [[A, 0], [Bc, Ac]],  B_ol = [B; 0],  C_ol = [Dc, Cc],
-
-i.e. ``L(s) = [Cc (sI - Ac)^-1 Bc + Dc] (sI - A)^-1 B`` (4x4, strictly proper), closed with
-*positive* feedback ``u = L u`` (the controller's minus signs are inside ``Cc, Dc``).
-A plain LQR is the special case ``n_c = 0``, ``Dc = -K``.
-
-Every margin is "the first loss of stability": the parameter (delay, lag, sample time,
-mass) is scanned away from its nominal value on a grid and the first unstable grid point
-is bisected against the last stable one (:func:`scan_bisect`).  Stability regions need
-not be intervals (a delay loop can regain stability at larger delays); values beyond the
-first loss are never reported.  Each result records its tolerance and method.
-
-Units: seconds, rad/s, kg; gains are ratios (and dB), phases degrees.
+The loop is :mod:`poledrone.control.loop`'s: the design's linearized plant and its controller,
+broken at the plant input and closed with ``u = +L u``.  Every margin is "the first loss of
+stability": the parameter is scanned away from its nominal value on a grid and the first
+unstable grid point is bisected against the last stable one (:func:`~poledrone.control.loop.scan_bisect`).
+Stability regions need not be intervals; values beyond the first loss are never reported.  Each
+result records its tolerance and method.  Units: seconds, rad/s, kg; gains are ratios (and dB),
+phases degrees.
 """
 
 from __future__ import annotations

@@ -9,9 +9,9 @@ stamps (PNGs as 256-colour palette images), so the same input gives the same byt
 from __future__ import annotations
 
 import contextlib
-import os
-import tempfile
 from pathlib import Path
+
+from ..results.atomic import finish, make_temporary
 
 FORMATS = ("png", "svg", "pdf")
 DPI = 100
@@ -66,20 +66,16 @@ def save_figure(fig, path: str | Path, *, fmt: str = "png") -> Path:
     check_format(fmt)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    tmp = make_temporary(path)
     try:
         with style():
             if fmt == "png":
-                _save_png(fig, tmp)
+                _save_png(fig, str(tmp))
             else:
-                fig.savefig(tmp, format=fmt, dpi=DPI, metadata=_METADATA[fmt])
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
+                fig.savefig(str(tmp), format=fmt, dpi=DPI, metadata=_METADATA[fmt])
+        finish(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     return path
 

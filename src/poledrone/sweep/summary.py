@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import csv
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from ..results.atomic import finish, make_temporary
 
 
 SUMMARY_NAME = "summary.csv"
@@ -121,19 +121,16 @@ def summarize(rows: list[dict[str, str]], *, metrics: tuple[str, ...]) -> MonteC
 
 def write_summary(summary: MonteCarloSummary, path: Path) -> Path:
     """Write ``summary`` as CSV (atomically, mode as the umask allows); returns ``path``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = make_temporary(path)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
+        with open(tmp, "w", encoding="utf-8", newline="") as f:
             writer = csv.writer(f)
             writer.writerow(HEADER)
             for q in summary.quantities:
                 writer.writerow([q.name, q.n, repr(q.estimate), repr(q.low), repr(q.high), q.interval])
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
+        finish(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     return path
 
