@@ -251,24 +251,6 @@ def derivative(X, ref, force, stage, p, ctl: Controller, obs: Observer, act: Act
     evaluate(X, ref, force, stage, p, ctl, obs, act, sz, w, buf, out)
 
 
-@numba.njit(**JIT)
-def jacobian(X0, ref, force, p, ctl: Controller, obs: Observer, act: Actuators, sz: Schedule, w, buf, J):
-    """J = d(dX/dt)/dX at X0 by central differences (step 1e-6 max(1, |x_k|)), evaluation 0."""
-    n = X0.shape[0]
-    x = X0.copy()
-    fp = np.empty(n)
-    fm = np.empty(n)
-    for k in range(n):
-        dx = 1e-6 * max(1.0, abs(X0[k]))
-        x[k] = X0[k] + dx
-        derivative(x, ref, force, 0, p, ctl, obs, act, sz, w, buf, fp)
-        x[k] = X0[k] - dx
-        derivative(x, ref, force, 0, p, ctl, obs, act, sz, w, buf, fm)
-        x[k] = X0[k]
-        for i in range(n):
-            J[i, k] = (fp[i] - fm[i]) / (2 * dx)
-
-
 # --------------------------------------------------------------------------- disturbances
 @numba.njit(**JIT)
 def apply_pushes(X, step, pushes, p, w):

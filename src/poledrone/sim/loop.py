@@ -222,9 +222,20 @@ def fastest_mode(m: LoopMatrices) -> float:
 
     Returns inf when the linearization is not finite (the caller refuses such a loop).
     """
-    n = m.x0.size
+    X0 = m.x0.copy()
+    n = X0.size
     J = np.empty((n, n))
-    kernel.jacobian(m.x0.copy(), np.zeros(3), np.ascontiguousarray(m.force[0]), m.p, *_one(m, np.zeros(N_STATES)), J)
+    z3, force = np.zeros(3), np.ascontiguousarray(m.force[0])
+    args = _one(m, np.zeros(N_STATES))
+    fp, fm = np.empty(n), np.empty(n)
+    for k in range(n):
+        dx = 1e-6 * max(1.0, abs(X0[k]))
+        xp, xm = X0.copy(), X0.copy()
+        xp[k] += dx
+        xm[k] -= dx
+        kernel.derivative(xp, z3, force, 0, m.p, *args, fp)
+        kernel.derivative(xm, z3, force, 0, m.p, *args, fm)
+        J[:, k] = (fp - fm) / (2 * dx)
     if not np.all(np.isfinite(J)):
         return float("inf")
     lam = np.linalg.eigvals(J)
