@@ -339,3 +339,14 @@ def test_run_file_records_the_reality_traces(tmp_path):
     assert {"cmd_thrust", "cmd_tau_x", "delayed_cmd_thrust", "delayed_cmd_tau_z", "wind_fx", "wind_fy",
             "wind_fz", "rotor_command_1"} <= names
     assert {"max_rotor_thrust_N", "saturation_fraction", "max_disturbance_force_N"} <= set(metrics)
+
+
+def test_sweep_table_has_the_reality_metric_columns():
+    from poledrone.results.table import applicable_metrics
+
+    plain = applicable_metrics(short())
+    assert "max_rotor_thrust_N" not in plain and "max_disturbance_force_N" not in plain
+    real = applicable_metrics(short({"actuators": ROTORS, "disturbances": {"wind": {"force": [0.1, 0, 0]}}}))
+    assert {"max_rotor_thrust_N", "saturation_fraction", "max_disturbance_force_N"} <= set(real)
+    o = run({"actuators": ROTORS, "disturbances": {"wind": {"force": [0.1, 0, 0]}}}, duration=0.2)
+    assert set(o.metrics.flat()) - {"status"} <= set(real)

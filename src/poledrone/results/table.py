@@ -19,13 +19,15 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Iterable
 
-from ..config.schema import CircleReference, ExperimentConfig, SetpointReference
+from ..config.schema import CircleReference, ExperimentConfig, RotorActuators, SetpointReference
 from ..config.loader import format_value
 from .metrics import OBSERVED, Metrics
 
 CIRCLE_METRICS = ("mean_radius_m", "radius_error_pct", "phase_lag_deg")
 SETPOINT_METRICS = ("final_position_error_m", "settling_time_s", "overshoot_pct")
 OBSERVER_METRICS = tuple(f"observer_rms_error.{name}" for name in OBSERVED)
+ROTOR_METRICS = ("max_rotor_thrust_N", "saturation_fraction")
+DISTURBANCE_METRICS = ("max_disturbance_force_N",)
 DESIGN_FAILED = "design_failed"
 SIMULATION_FAILED = "simulation_failed"  # the simulator refused the loop (too stiff for dt)
 
@@ -58,6 +60,10 @@ def applicable_metrics(config: ExperimentConfig) -> tuple[str, ...]:
         wanted.update(CIRCLE_METRICS)
     if isinstance(config.reference, SetpointReference):
         wanted.update(SETPOINT_METRICS)
+    if isinstance(config.actuators, RotorActuators):
+        wanted.update(ROTOR_METRICS)
+    if config.disturbances.active:
+        wanted.update(DISTURBANCE_METRICS)
     out: list[str] = []
     for f in fields(Metrics):
         if f.name == "status":
