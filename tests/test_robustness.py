@@ -63,8 +63,17 @@ def test_the_thesis_lag_margin_is_confirmed(thesis):
     assert_allclose([lag.inside.value, lag.outside.value], [rb.INSIDE * m.motor_lag.tau_m, rb.OUTSIDE * m.motor_lag.tau_m])
 
 
-def test_the_mass_margin_stays_linear_and_says_how_slowly_it_breaks(thesis):
-    # just past the heavier limit the loop's instability is a slow altitude mode: a run cannot show it
+def test_the_mass_margin_is_confirmed_by_a_long_hover(thesis):
+    # the bounds are opened: only the loop's own growth (outside) or decay (inside) decides
+    config, m = thesis
+    mass = rb._mass_confirmation(config, m)
+    assert mass.inside.status == "completed" and mass.inside.end_time_s == pytest.approx(rb.MASS_DURATION_S)
+    assert mass.outside.status in ("pole_dropped", "diverged")  # not out_of_bounds: the bounds are 1e6 m
+    assert_allclose([mass.inside.value, mass.outside.value], [rb.INSIDE * m.mass.m_hi, rb.OUTSIDE * m.mass.m_hi])
+
+
+def test_the_mass_margin_breaks_slowly(thesis):
+    # why the mass confirmation flies for minutes: the altitude mode past the limit e-folds in ~90 s
     config, m = thesis
     d = design(config)
     outside = rb.mass_growth_rate(config, d, rb.OUTSIDE * m.mass.m_hi)

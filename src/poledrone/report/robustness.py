@@ -7,7 +7,7 @@ For each design (a config) this computes
 2. a **nonlinear confirmation** of each finite time margin (delay, sample time, lag): the
    config's reference flown just inside (``INSIDE`` x the margin) and just outside (``OUTSIDE`` x)
    it, with that effect alone.  The margin is confirmed when the inside run completes and the
-   outside run does not.  The mass margin stays linear (:func:`mass_growth_rate` says why);
+   outside run does not.  The mass margin is flown as a long hover (its instability is slow);
 3. the **effect ladder** (:mod:`poledrone.report.ladder`): each reality effect alone, increased
    step by step from below a plausible real value until the run fails;
 4. the **vehicle scenarios**: the effects together, as a real vehicle has them (rotors, a sampled
@@ -20,6 +20,7 @@ prints the numbers it is computed from.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -27,6 +28,7 @@ from typing import Callable
 import numpy as np
 
 from ..config.errors import ConfigError
+from ..config.loader import resolved_dict
 from ..config.schema import ExperimentConfig
 from ..control.design import design as make_design
 from ..control.loop import open_loop
@@ -40,6 +42,9 @@ STEPS_PER_MARGIN = 40   # a time margin is resolved with dt = margin / STEPS_PER
 DELAY_DURATION_S = 5.0  # confirmations of fast (delay, sample time) instabilities
 MAX_CONFIRM_STEPS = 1_000_000  # a very small margin (the plain LQR's: 2 s at 2 us) shortens the run instead
 LAG_DURATION_S = 60.0   # the lag's instability grows slowly (about 0.3 1/s just past the thesis margin)
+MASS_DURATION_S = 600.0  # the altitude mode just past the mass limit e-folds in about 90 s
+MASS_REFERENCE = "{kind: setpoint, position: [0.0, 0.0, 1.0]}"
+MASS_BOUNDS = "{x: [-1.0e6, 1.0e6], y: [-1.0e6, 1.0e6], z: [-1.0e6, 1.0e6]}"
 PLAUSIBLE_LAG_S = next(e.plausible for e in EFFECTS if e.name.startswith("motor lag"))  # s, the margins' lag
 
 
@@ -160,6 +165,7 @@ def confirm(config: ExperimentConfig, margins: Margins) -> tuple[Confirmation, .
         _time_confirmation(config, margin="max_sample_time_s", value=margins.sample_time.Ts,
                            key="controller.sample_time", duration=DELAY_DURATION_S),
         _lag_confirmation(config, margins.motor_lag.tau_m),
+        _mass_confirmation(config, margins),
     ]
     return tuple(c for c in out if c is not None)
 
@@ -176,10 +182,9 @@ def _lag_confirmation(config: ExperimentConfig, tau_m: float) -> Confirmation | 
 def mass_growth_rate(config: ExperimentConfig, design, mass: float) -> float:
     """Max real part (1/s) of the linear loop's eigenvalues with the flown mass ``mass`` (kg), the design fixed.
 
-    The mass margin is a linear result only: just past it the loop's instability is a slow
-    altitude mode (for the thesis design about 0.01 1/s at 1.05 x the limit, an e-fold of some
-    90 s), which no run of a reasonable length shows; the report prints this rate instead of a
-    confirmation.
+    Just past the heavier mass limit the loop's instability is a slow altitude mode (for the
+    thesis design about 0.01 1/s at 1.05 x the limit, an e-fold of some 90 s): the mass
+    confirmation (:func:`_mass_confirmation`) flies long enough to show it.
     """
     lin = linearize(dataclasses.replace(config.plant.params(), mass=float(mass)))
     A_ol, B_ol, C_ol = open_loop(lin.A, lin.B, *design.controller_ss())
@@ -202,6 +207,20 @@ def check_supported(config: ExperimentConfig) -> None:
     if bad:
         raise ConfigError([f"{config.name}: robustness measures the continuous, state-feedback loop with ideal "
                            f"actuators and adds each effect itself; remove {', '.join(bad)} from the config"])
+
+
+def _mass_confirmation(config: ExperimentConfig, margins: Margins) -> Confirmation | None:
+    """The heavier end of the mass range, flown as a hover set-point (the feed-forward mismatch excites
+    the altitude mode) for :data:`MASS_DURATION_S` with the position bounds opened, so that only the
+    loop's own growth or decay decides (the lighter end, when found, is below any real drone)."""
+    m = margins.mass
+    if not m.hi_found:
+        return None
+    design_plant = resolved_dict(config).get("design_plant", resolved_dict(config)["plant"])
+    sets = [f"design_plant={json.dumps(design_plant)}", f"reference={MASS_REFERENCE}",
+            f"simulation.duration={MASS_DURATION_S!r}", f"simulation.bounds={MASS_BOUNDS}"]
+    runs = [fly(config, [*sets, f"plant.mass={f * m.m_hi!r}"], value=f * m.m_hi) for f in (INSIDE, OUTSIDE)]
+    return Confirmation(margin="max_mass_kg", value=m.m_hi, inside=runs[0], outside=runs[1])
 
 
 def assess(config: ExperimentConfig, *, nonlinear: bool = True) -> DesignRobustness:

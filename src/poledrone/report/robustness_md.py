@@ -14,8 +14,8 @@ from pathlib import Path
 from .. import __version__
 from .claims import Claim, fmt, render_claims, when
 from .ladder import EFFECTS, Effect, Ladder
-from .robustness import (DELAY_DURATION_S, INSIDE, LAG_DURATION_S, MAX_CONFIRM_STEPS, OUTSIDE, STEPS_PER_MARGIN,
-                         DesignRobustness)
+from .robustness import (DELAY_DURATION_S, INSIDE, LAG_DURATION_S, MASS_DURATION_S, MAX_CONFIRM_STEPS, OUTSIDE,
+                         STEPS_PER_MARGIN, DesignRobustness)
 
 
 def _ms(value: float) -> str:
@@ -156,8 +156,8 @@ def render(designs: list[DesignRobustness], *, command: str, figures: list[str] 
              "eigenvalue of L(jw) has modulus 1), cross-checked on the sampled loop. Motor lag and sample time: "
              "scan and bisection on the spectrum of the exact augmented or ZOH-discretized loop (relative "
              f"tolerance {fmt(tol)}). Disk margins: python-control's `disk_margins`, balanced (skew 0). Mass: the "
-             "flown plant linearized at its own hover, the controller unchanged; a linear result only (just past "
-             "the limit the loop grows at the rate shown, too slowly for a run to show it).", "",
+             "flown plant linearized at its own hover, the controller unchanged (just past the heavier limit the "
+             "loop grows at the rate shown).", "",
              *margins_table(designs), ""]
     lines += ["## Margins against a real vehicle", "", *render_claims([c for r in designs for c in margin_claims(r)]), ""]
     if flown:
@@ -167,7 +167,9 @@ def render(designs: list[DesignRobustness], *, command: str, figures: list[str] 
                   f"and sample time at a step of margin/{STEPS_PER_MARGIN} rounded down to 1-2-5 (at most 1 ms) so "
                   f"that they are whole steps, for {fmt(DELAY_DURATION_S)} s or {MAX_CONFIRM_STEPS} steps, whichever "
                   f"is shorter; the lag as an ideal first-order lag on the four inputs (no rotor saturation) for "
-                  f"{fmt(LAG_DURATION_S)} s. Each run's overrides are in the JSON output (`--json`).", ""]
+                  f"{fmt(LAG_DURATION_S)} s; the heavier mass limit as a hover set-point with the design mass "
+                  f"fixed, the position bounds opened, for {fmt(MASS_DURATION_S)} s (its instability is a slow "
+                  "altitude mode). Each run's overrides are in the JSON output (`--json`).", ""]
         for r in flown:
             n_ok = sum(c.confirmed for c in r.confirmations)
             lines += [f"### {r.name}", "", f"{n_ok} of {len(r.confirmations)} margins confirmed.", "",
