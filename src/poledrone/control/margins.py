@@ -365,8 +365,7 @@ def lagged_plant(A, B, Ac, Bc, Cc, Dc, *, tau_m: float) -> tuple[np.ndarray, ...
 
 
 def compute_margins(A, B, Ac, Bc, Cc, Dc, *, plant_at=None, design_mass: float | None = None,
-                    tol: float = 1e-6,
-                    lag_s: float | None = None) -> Margins:
+                    tol: float = 1e-6, lag_s: float | None = None) -> Margins:
     """Every margin of one loop; ``plant_at`` and ``design_mass`` enable the mass range.
 
     Parameters
@@ -375,6 +374,7 @@ def compute_margins(A, B, Ac, Bc, Cc, Dc, *, plant_at=None, design_mass: float |
     plant_at : mass kg -> (A, B), optional
     design_mass : kg, optional
     tol : relative tolerance passed to every margin
+    lag_s : s, optional: also the largest sample time with a first-order lag of ``lag_s`` on every input
     """
     runtime = {}
 
