@@ -303,6 +303,8 @@ def robustness(
     from .report.robustness import robustness as assess_all
     from .report.robustness_md import write_report
 
+    if not linear_only:
+        _announce_compilation()
     designs = assess_all([_load(c, set_) for c in configs], nonlinear=not linear_only)
     if out is not None:
         command = "poledrone robustness " + " ".join(str(c) for c in configs) + f" --out {out}" + \
