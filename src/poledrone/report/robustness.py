@@ -23,8 +23,6 @@ import dataclasses
 import json
 import math
 from dataclasses import dataclass
-from typing import Callable
-
 import numpy as np
 
 from ..config.errors import ConfigError
@@ -143,7 +141,7 @@ def _on_step(value: float, step: float) -> float:
 
 
 def _time_confirmation(config: ExperimentConfig, *, margin: str, value: float, key: str,
-                       duration: float, extra: Callable[[float], list[str]] = lambda v: []) -> Confirmation | None:
+                       duration: float) -> Confirmation | None:
     """Fly ``key`` at INSIDE and OUTSIDE x a time margin, with dt fine enough to resolve it."""
     if not (math.isfinite(value) and value > 0):
         return None
@@ -152,7 +150,7 @@ def _time_confirmation(config: ExperimentConfig, *, margin: str, value: float, k
     runs = []
     for factor in (INSIDE, OUTSIDE):
         v = _on_step(factor * value, dt)
-        sets = [f"simulation.dt={dt!r}", f"simulation.duration={duration!r}", f"{key}={v!r}", *extra(v)]
+        sets = [f"simulation.dt={dt!r}", f"simulation.duration={duration!r}", f"{key}={v!r}"]
         runs.append(fly(config, sets, value=v))
     return Confirmation(margin=margin, value=value, inside=runs[0], outside=runs[1])
 

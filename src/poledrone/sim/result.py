@@ -10,7 +10,7 @@ from ..config.schema import ExperimentConfig, RotorActuators
 from ..control.design import Design
 from ..model.names import N_STATES, STATE_NAMES
 from .layout import (
-    ACT_ROTORS, COMPLETED, DIVERGED, N_FORCE, N_ROTORS, N_U, POLE_DROPPED, SIG_CMD, SIG_DELAYED, SIG_FORCE,
+    COMPLETED, DIVERGED, N_FORCE, N_ROTORS, N_U, POLE_DROPPED, SIG_CMD, SIG_DELAYED, SIG_FORCE,
     SIG_ROTOR, SIG_ROTOR_CMD, SIG_U, STATUS,
 )
 from .loop import STABILITY_LIMIT, LoopMatrices
