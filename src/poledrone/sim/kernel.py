@@ -5,10 +5,20 @@
                  mixer, saturation, first-order lag) -> plant (+ disturbance force)
 
 Every function here is compiled by numba (``cache=True``, ``error_model="numpy"``: a blown-up
-state gives inf/nan and then the status ``DIVERGED``, never an exception).  Arguments travel in
-named tuples (:class:`Controller`, :class:`Actuators`, ...) whose fields are arrays stacked
-over a batch of runs; :func:`integrate` hands each member its own slice.  Indices come from
-:mod:`poledrone.sim.layout`.
+state gives inf/nan and then the status ``DIVERGED``, never an exception).
+
+Lanes.  A batch of runs integrates side by side: every per-run array has the run (the *lane*)
+as its **last** axis (structure of arrays), and every block loops over the lanes innermost,
+so the compiler turns the arithmetic of a block into SIMD instructions across runs.  A lane
+does exactly the same floating-point operations in a batch as alone (no reassociation, no
+contraction), so a batched run equals the single run bit for bit.  A lane that has stopped
+(dropped pole, divergence, bounds) is no longer logged; the batch ends when every lane has.
+
+The controller and the observer are one sparse linear map (:class:`Controller`): the nonzero
+entries, shared by the batch, of ``[dc; du; dxh] = G [c; e; xh; y_obs]``, summed row by row
+in column order.  The signals of an evaluation live in one register array ``R`` (rows
+``layout.R_*``, one column per lane), so a block takes a handful of arrays and the inner
+loops create no array objects (numba reference-counts every one with an atomic operation).
 
 Timing.  Each logged step of ``dt`` is ``nsub`` RK4 substeps.  Measurement noise and the
 disturbance force are held over a step.  With a sample time the controller runs at step
@@ -28,30 +38,36 @@ import numpy as np
 
 from ..model.pole import impulse_jump, rhs_coupled
 from .layout import (
-    ACT_IDEAL, COMPLETED, DIVERGED, IMPULSE_ROWS, N_OBS, N_PLANT, N_ROTORS, N_SIG, N_U, OBS_INPUTS,
-    OUT_OF_BOUNDS, P_A, P_B, POLE_DROPPED, PUSH_J, PUSH_STEP, PUSH_TO_POLE, REF_ROWS, SIG_CMD,
-    SIG_DELAYED, SIG_FORCE, SIG_ROTOR, SIG_ROTOR_CMD, SIG_U, STAGES, W_C_NEXT, W_CMD, W_DELAYED, W_E,
-    W_F, W_F_CMD, W_HELD, W_JUMP, W_NOISE, W_SIG, W_U, W_V, W_XH_NEXT, W_Y, W_YO,
+    ACT_IDEAL, COMPLETED, DIVERGED, IMPULSE_ROWS, N_FORCE, N_OBS, N_PLANT, N_ROTORS, N_U, OBS_INPUTS,
+    OUT_OF_BOUNDS, P_A, P_B, POLE_DROPPED, PUSH_J, PUSH_STEP, PUSH_TO_POLE, R_CMD, R_DELAYED, R_F, R_F_CMD,
+    R_HELD, R_NOISE, R_U, R_V, R_Y, REF_ROWS, RUNNING, SIG_CMD, SIG_DELAYED, SIG_FORCE, SIG_ROTOR,
+    SIG_ROTOR_CMD, SIG_U, STAGES,
 )
 
 JIT = dict(cache=True, error_model="numpy")
-STAGE = dict(JIT, inline="always")  # the blocks of one evaluation: inlined into it, no call overhead
+# The blocks allocate nothing, so they are compiled without numba's reference counting of
+# arrays (``_nrt=False``): every array argument of a call would otherwise be counted on entry
+# and exit with atomic operations, which cost more than a block's arithmetic for a single run.
+BLOCK = dict(JIT, _nrt=False)
 plant_rhs = numba.njit(**JIT)(rhs_coupled)      # the model's plain scalar code, compiled here
 _impulse_jump = numba.njit(**JIT)(impulse_jump)
 
-Controller = namedtuple("Controller", "ustar A B C D observer_feedback")
-"""ustar (4,) hover feed-forward; A (n_c, n_c), B (n_c, 16): dc/dt = A c + B e (continuous) or
-c+ = A c + B e (sampled); C (4, n_c), D (4, 16): du = C c + D e; observer_feedback: bool."""
-Observer = namedtuple("Observer", "A B")
-"""A (4, 4), B (4, 4): dxh/dt = A xh + B [roll, pitch, a, b]_measured (or the sampled map)."""
+FEW_LANES = 4  # below this many lanes the linear map runs lane by lane (see linear_map)
+
+Controller = namedtuple("Controller", "ustar rows cols vals row_start observer_feedback")
+"""ustar (4, nb) hover feed-forward, N, N m; the sparse map G: entry k adds vals[k, b] * v[cols[k]]
+to row rows[k] (rows ascending, columns ascending within a row), v = [c (n_c); e (16); xh (n_obs);
+y_obs (n_obs)], rows [dc/dt or c+ (n_c); du (4); dxh/dt or xh+ (n_obs)]; vals (nnz, nb), or
+(nnz, 1) when every lane flies the same design; row i's entries are row_start[i]:row_start[i + 1];
+observer_feedback (nb,) bool."""
 Actuators = namedtuple("Actuators", "mix unmix f_min f_max tau")
-"""mix (4, 4) rotor thrusts -> (T, tau); unmix its inverse; bounds N; tau lag time constant, s."""
+"""mix (4, 4, nb) rotor thrusts -> (T, tau); unmix its inverse; f_min, f_max (nb,) N; tau (nb,) s."""
 Disturbances = namedtuple("Disturbances", "force pushes")
-"""force (rows, 3) N, row min(step, rows - 1) held over a step; pushes (n, 5) layout.PUSH_*."""
+"""force (rows, 3, nb) N, row min(step, rows - 1) held over a step; pushes (nb, n, 5) layout.PUSH_*."""
 Noise = namedtuple("Noise", "values channels sample_times")
-"""values (S, K) held samples; channels (K,) state indices; sample_times (K,) s."""
+"""values (S, K, nb) held samples; channels (K,) state indices; sample_times (K,) s."""
 Limits = namedtuple("Limits", "pole_lim2 lo hi")
-"""pole_lim2 m^2 (a^2 + b^2 at which the pole has dropped); lo, hi (16,) state bounds."""
+"""pole_lim2 (nb,) m^2 (a^2 + b^2 at which the pole has dropped); lo, hi (16, nb) state bounds."""
 Schedule = namedtuple("Schedule", "nsub nsteps sample_every delay_stages n_ctrl n_obs n_lag actuator")
 """Integers shared by a batch: substeps per dt, logged steps, steps per controller sample (0:
 continuous), latency in RK4 evaluations, controller / observer / rotor-lag state counts,
@@ -59,298 +75,404 @@ actuator kind (layout.ACT_*)."""
 
 
 @numba.njit(**JIT)
-def work(n_ctrl):
-    """The scratch vector of one run (layout.W_*), allocated once and reused by every evaluation."""
-    return np.zeros(W_C_NEXT + n_ctrl)
+def registers(n_ctrl, n_obs, nb):
+    """The signal registers R of a batch (layout.R_*; v and z after R_V)."""
+    return np.zeros((R_V + (n_ctrl + N_PLANT + 2 * n_obs) + (n_ctrl + N_U + n_obs), nb))
+
+
+@numba.njit(**JIT)
+def lane_scratch():
+    """One lane's plant state, input, parameters, force and derivative (for the model's scalar code)."""
+    return np.zeros(N_PLANT), np.zeros(N_U), np.zeros(9), np.zeros(N_FORCE), np.zeros(N_PLANT)
 
 
 # --------------------------------------------------------------------------- sensors
-# Blocks take plain arrays and the one scratch vector ``w``: every array object handed to a block
-# costs reference counting on each of the 4 evaluations per step, which is most of an evaluation.
-@numba.njit(**STAGE)
-def noise_at(t, values, channels, sample_times, w):
-    """Held measurement noise on all 16 states at time t (s) into w[W_NOISE:]."""
+@numba.njit(**BLOCK)
+def noise_at(t, nz: Noise, R, b0, b1):
+    """Held measurement noise on all 16 states at time t (s) into R[R_NOISE:], lanes b0..b1-1."""
     for i in range(N_PLANT):
-        w[W_NOISE + i] = 0.0
-    last = values.shape[0] - 1
-    for k in range(channels.shape[0]):
-        j = min(int(t / sample_times[k] + 1e-9), last)
-        w[W_NOISE + channels[k]] = values[j, k]
+        for b in range(b0, b1):
+            R[R_NOISE + i, b] = 0.0
+    last = nz.values.shape[0] - 1
+    for k in range(nz.channels.shape[0]):
+        j = min(int(t / nz.sample_times[k] + 1e-9), last)
+        row = R_NOISE + nz.channels[k]
+        for b in range(b0, b1):
+            R[row, b] = nz.values[j, k, b]
 
 
-@numba.njit(**STAGE)
-def sense(X, w):
-    """Measured plant state y = x + noise (w[W_Y:])."""
+@numba.njit(**BLOCK)
+def sense(X, R, b0, b1):
+    """Measured plant state y = x + noise (R[R_Y:])."""
     for i in range(N_PLANT):
-        w[W_Y + i] = X[i] + w[W_NOISE + i]
+        for b in range(b0, b1):
+            R[R_Y + i, b] = X[i, b] + R[R_NOISE + i, b]
 
 
 # --------------------------------------------------------------------------- controller
-@numba.njit(**STAGE)
-def error(X, ref, observer_feedback, n_ctrl, w):
-    """The controller's input e (w[W_E:]): the true state (or the measured drone states and the
-    estimated pole states) minus the position reference."""
-    for i in range(N_PLANT):
-        w[W_E + i] = X[i]
-    if observer_feedback:
-        for i in range(P_A):
-            w[W_E + i] = w[W_Y + i]
-        for k in range(N_OBS):
-            w[W_E + P_A + k] = X[N_PLANT + n_ctrl + k]
-    for k in range(3):
-        w[W_E + REF_ROWS[k]] -= ref[k]
-
-
-@numba.njit(**STAGE)
-def control_output(X, C, D, n_ctrl, w, at):
-    """du = C c + D e into w[at:at + 4]."""
-    for r in range(N_U):
-        acc = 0.0
-        for j in range(n_ctrl):
-            acc += C[r, j] * X[N_PLANT + j]
-        for j in range(N_PLANT):
-            acc += D[r, j] * w[W_E + j]
-        w[at + r] = acc
-
-
-@numba.njit(**STAGE)
-def control_map(X, A, B, n_ctrl, w, out, at):
-    """out[at:at + n_c] = A c + B e: the filters' derivative (continuous) or next sample (sampled)."""
-    for i in range(n_ctrl):
-        acc = 0.0
-        for j in range(n_ctrl):
-            acc += A[i, j] * X[N_PLANT + j]
-        for j in range(N_PLANT):
-            acc += B[i, j] * w[W_E + j]
-        out[at + i] = acc
-
-
-@numba.njit(**STAGE)
-def observer_map(X, A, B, xh_at, w, out, at):
-    """out[at:at + 4] = A xh + B [roll, pitch, a, b]_measured: the estimates' derivative or next sample."""
-    for k in range(N_OBS):
-        w[W_YO + k] = w[W_Y + OBS_INPUTS[k]]
-    for i in range(N_OBS):
-        acc = 0.0
-        for j in range(N_OBS):
-            acc += A[i, j] * X[xh_at + j] + B[i, j] * w[W_YO + j]
-        out[at + i] = acc
-
-
-@numba.njit(**JIT)
-def sample_controller(X, ref, ctl: Controller, obs: Observer, sz: Schedule, w, update):
-    """A sample instant of the digital controller: the new held command (w[W_HELD:]); with
-    ``update`` the filter and observer states step to their next sample (written into X)."""
-    nc = sz.n_ctrl
-    sense(X, w)
-    error(X, ref, ctl.observer_feedback, nc, w)
-    control_output(X, ctl.C, ctl.D, nc, w, W_HELD)
-    if not update:
-        return
-    at = N_PLANT + nc
-    control_map(X, ctl.A, ctl.B, nc, w, w, W_C_NEXT)
-    if sz.n_obs:
-        observer_map(X, obs.A, obs.B, at, w, w, W_XH_NEXT)
+@numba.njit(**BLOCK)
+def controller_input(X, ref, fb, nc, no, R, b0, b1):
+    """v = [c; e; xh; y_obs] (R[R_V:]): e is the true state (or, where fb, the measured drone
+    states and the estimated pole states) minus the position reference; y_obs the observer's
+    measured inputs."""
+    e = R_V + nc
     for i in range(nc):
-        X[N_PLANT + i] = w[W_C_NEXT + i]
-    for i in range(sz.n_obs):
-        X[at + i] = w[W_XH_NEXT + i]
+        for b in range(b0, b1):
+            R[R_V + i, b] = X[N_PLANT + i, b]
+    for i in range(N_PLANT):
+        for b in range(b0, b1):
+            R[e + i, b] = X[i, b]
+    if no:
+        for i in range(P_A):
+            for b in range(b0, b1):
+                R[e + i, b] = R[R_Y + i, b] if fb[b] else X[i, b]
+        for k in range(N_OBS):
+            for b in range(b0, b1):
+                R[e + P_A + k, b] = X[N_PLANT + nc + k, b] if fb[b] else X[P_A + k, b]
+    for k in range(3):
+        r, row = ref[k], e + REF_ROWS[k]
+        for b in range(b0, b1):
+            R[row, b] -= r
+    at = e + N_PLANT
+    for k in range(no):
+        for b in range(b0, b1):
+            R[at + k, b] = X[N_PLANT + nc + k, b]
+            R[at + no + k, b] = R[R_Y + OBS_INPUTS[k], b]
+
+
+@numba.njit(**BLOCK)
+def linear_map(ctl: Controller, R, z, nz, b0, b1):
+    """z = G v: R[z:z + nz] from v = R[R_V:] (rows G does not touch are zero).
+
+    Each row is summed left to right over its entries in column order, whichever loop runs:
+    across the lanes four entries at a time (SIMD; a loop per entry would cost more in loop
+    overhead than its arithmetic), or lane by lane for a few lanes; so all paths give the same
+    bits.  ``vals`` with one column is one design shared by every lane (a Monte Carlo over the
+    flown plant): read once per entry, which keeps a batch's working set in the L1 cache.
+    """
+    cols, vals, start = ctl.cols, ctl.vals, ctl.row_start
+    shared = vals.shape[1] == 1
+    if b1 - b0 < FEW_LANES:
+        for b in range(b0, b1):
+            col = 0 if shared else b
+            for i in range(nz):
+                acc = 0.0
+                for k in range(start[i], start[i + 1]):
+                    acc += vals[k, col] * R[R_V + cols[k], b]
+                R[z + i, b] = acc
+        return
+    for i in range(nz):
+        r = z + i
+        for b in range(b0, b1):
+            R[r, b] = 0.0
+        k, end = start[i], start[i + 1]
+        while k + 4 <= end:
+            c0, c1, c2, c3 = R_V + cols[k], R_V + cols[k + 1], R_V + cols[k + 2], R_V + cols[k + 3]
+            if shared:
+                g0, g1, g2, g3 = vals[k, 0], vals[k + 1, 0], vals[k + 2, 0], vals[k + 3, 0]
+                for b in range(b0, b1):
+                    R[r, b] = R[r, b] + g0 * R[c0, b] + g1 * R[c1, b] + g2 * R[c2, b] + g3 * R[c3, b]
+            else:
+                for b in range(b0, b1):
+                    R[r, b] = (R[r, b] + vals[k, b] * R[c0, b] + vals[k + 1, b] * R[c1, b]
+                               + vals[k + 2, b] * R[c2, b] + vals[k + 3, b] * R[c3, b])
+            k += 4
+        while k < end:
+            c = R_V + cols[k]
+            for b in range(b0, b1):
+                R[r, b] = R[r, b] + vals[k, 0 if shared else b] * R[c, b]
+            k += 1
+
+
+@numba.njit(**BLOCK)
+def controller(X, ref, ctl: Controller, nc, no, R, b0, b1):
+    """The controller's map at state X: v, then z = G v; returns z's first row in R."""
+    z = R_V + nc + N_PLANT + 2 * no
+    sense(X, R, b0, b1)
+    controller_input(X, ref, ctl.observer_feedback, nc, no, R, b0, b1)
+    linear_map(ctl, R, z, nc + N_U + no, b0, b1)
+    return z
+
+
+@numba.njit(**BLOCK)
+def sample_controller(X, ref, ctl: Controller, nc, no, R, b0, b1):
+    """A sample instant of the digital controller: the new held command R[R_HELD:]; returns z's
+    first row (the filters' and estimates' next samples follow in R, see :func:`step_filters`)."""
+    z = controller(X, ref, ctl, nc, no, R, b0, b1)
+    for r in range(N_U):
+        for b in range(b0, b1):
+            R[R_HELD + r, b] = R[z + nc + r, b]
+    return z
+
+
+@numba.njit(**BLOCK)
+def step_filters(X, z, nc, no, R, b0, b1):
+    """The filter and observer states step to their next sample (from R[z:], into X)."""
+    for i in range(nc):
+        for b in range(b0, b1):
+            X[N_PLANT + i, b] = R[z + i, b]
+    for k in range(no):
+        for b in range(b0, b1):
+            X[N_PLANT + nc + k, b] = R[z + nc + N_U + k, b]
 
 
 # --------------------------------------------------------------------------- latency
-@numba.njit(**STAGE)
-def delay(w, buf, stage, n):
-    """w[W_DELAYED:] = the command of RK4 evaluation ``stage - n`` (zero before the first one), n > 0;
-    then store this evaluation's command w[W_CMD:]."""
+@numba.njit(**BLOCK)
+def delay(R, buf, stage, n, b0, b1):
+    """R[R_DELAYED:] = the command of RK4 evaluation ``stage - n`` (zero before the first one),
+    n > 0; then store this evaluation's command R[R_CMD:]."""
     slot = stage % n
     for r in range(N_U):
-        w[W_DELAYED + r] = buf[slot, r] if stage >= n else 0.0
-        buf[slot, r] = w[W_CMD + r]
+        for b in range(b0, b1):
+            R[R_DELAYED + r, b] = buf[slot, r, b] if stage >= n else 0.0
+            buf[slot, r, b] = R[R_CMD + r, b]
 
 
 # --------------------------------------------------------------------------- actuators
-@numba.njit(**STAGE)
-def rotors(X, ustar, act: Actuators, n_lag, w, src, out):
-    """Thrust and torques the rotors deliver, w[W_U:], for the command u* + w[src:src + 4]: mixer
-    inverse, saturation to [f_min, f_max], first-order lag (its derivative in out), mixer."""
-    mix, unmix, f_min, f_max, tau = act.mix, act.unmix, act.f_min, act.f_max, act.tau
-    for r in range(N_U):
-        w[W_V + r] = ustar[r] + w[src + r]
+@numba.njit(**BLOCK)
+def rotors(X, ustar, act: Actuators, n_lag, src, R, out, b0, b1):
+    """Thrust and torques the rotors deliver (R[R_U:]) for the command u* + R[src:src + 4]:
+    mixer inverse, saturation to [f_min, f_max], first-order lag (its derivative in out), mixer."""
     lag_at = X.shape[0] - n_lag
     for i in range(N_ROTORS):
-        acc = 0.0
-        for r in range(N_U):
-            acc += unmix[i, r] * w[W_V + r]
-        w[W_F_CMD + i] = acc
-        sat = min(max(acc, f_min), f_max)
-        if n_lag:
-            out[lag_at + i] = (sat - X[lag_at + i]) / tau
-            w[W_F + i] = X[lag_at + i]
-        else:
-            w[W_F + i] = sat
+        for b in range(b0, b1):
+            acc = 0.0
+            for r in range(N_U):
+                acc += act.unmix[i, r, b] * (ustar[r, b] + R[src + r, b])
+            R[R_F_CMD + i, b] = acc
+            sat = min(max(acc, act.f_min[b]), act.f_max[b])
+            if n_lag:
+                out[lag_at + i, b] = (sat - X[lag_at + i, b]) / act.tau[b]
+                R[R_F + i, b] = X[lag_at + i, b]
+            else:
+                R[R_F + i, b] = sat
     for r in range(N_U):
-        acc = 0.0
-        for i in range(N_ROTORS):
-            acc += mix[r, i] * w[W_F + i]
-        w[W_U + r] = acc
+        for b in range(b0, b1):
+            acc = 0.0
+            for i in range(N_ROTORS):
+                acc += act.mix[r, i, b] * R[R_F + i, b]
+            R[R_U + r, b] = acc
+
+
+# --------------------------------------------------------------------------- plant
+@numba.njit(**BLOCK)
+def plant(X, R, P, force, out, lane, b0, b1):
+    """dx/dt of the nonlinear model for the input R[R_U:] (the model's scalar code, one lane after
+    another through the one-lane scratch ``lane``)."""
+    xb, ub, pb, fb, ob = lane
+    for b in range(b0, b1):
+        for i in range(N_PLANT):
+            xb[i] = X[i, b]
+        for r in range(N_U):
+            ub[r] = R[R_U + r, b]
+        for j in range(pb.shape[0]):
+            pb[j] = P[j, b]
+        for k in range(N_FORCE):
+            fb[k] = force[k, b]
+        plant_rhs(xb, ub, pb, fb, ob)
+        for i in range(N_PLANT):
+            out[i, b] = ob[i]
 
 
 # --------------------------------------------------------------------------- one evaluation
-@numba.njit(**STAGE)
-def evaluate(X, ref, force, stage, p, ctl: Controller, obs: Observer, act: Actuators, sz: Schedule,
-             w, buf, out):
-    """dX/dt of the closed loop at RK4 evaluation ``stage``; its signals land in w[W_SIG:].
+@numba.njit(**BLOCK)
+def evaluate(X, ref, force, stage, P, ctl: Controller, act: Actuators, sz: Schedule, R, lane, buf, out, b0, b1):
+    """dX/dt (n_tot, nb) of the closed loop at RK4 evaluation ``stage``, lanes b0..b1-1.
 
-    ``w[W_NOISE:]`` holds the measurement noise and, with a sample time, ``w[W_HELD:]`` the command.
-    Inlined into the integrator's stage loop (one copy); :func:`derivative` is the callable one.
+    R[R_NOISE:] holds the measurement noise and, with a sample time, R[R_HELD:] the command.
     """
-    nc = sz.n_ctrl
+    nc, no = sz.n_ctrl, sz.n_obs
     sampled = sz.sample_every > 0
+    z = R_V + nc + N_PLANT + 2 * no
     if sampled:
         for r in range(N_U):
-            w[W_CMD + r] = w[W_HELD + r]
+            for b in range(b0, b1):
+                R[R_CMD + r, b] = R[R_HELD + r, b]
     else:
-        sense(X, w)
-        error(X, ref, ctl.observer_feedback, nc, w)
-        control_output(X, ctl.C, ctl.D, nc, w, W_CMD)
-    src = W_CMD
+        controller(X, ref, ctl, nc, no, R, b0, b1)
+        for r in range(N_U):
+            for b in range(b0, b1):
+                R[R_CMD + r, b] = R[z + nc + r, b]
+    src = R_CMD
     if sz.delay_stages:  # latency
-        delay(w, buf, stage, sz.delay_stages)
-        src = W_DELAYED
-    ustar = ctl.ustar
+        delay(R, buf, stage, sz.delay_stages, b0, b1)
+        src = R_DELAYED
     if sz.actuator == ACT_IDEAL:  # actuators
         for r in range(N_U):
-            w[W_U + r] = ustar[r] + w[src + r]
+            for b in range(b0, b1):
+                R[R_U + r, b] = ctl.ustar[r, b] + R[src + r, b]
     else:
-        rotors(X, ustar, act, sz.n_lag, w, src, out)
-    plant_rhs(X, w[W_U:W_U + N_U], p, force, out)
-    at = N_PLANT + nc
-    if sampled:
-        for i in range(nc + sz.n_obs):
-            out[N_PLANT + i] = 0.0
-    else:
-        control_map(X, ctl.A, ctl.B, nc, w, out, N_PLANT)
-        if sz.n_obs:
-            observer_map(X, obs.A, obs.B, at, w, out, at)
+        rotors(X, ctl.ustar, act, sz.n_lag, src, R, out, b0, b1)
+    plant(X, R, P, force, out, lane, b0, b1)
+    for i in range(nc):
+        for b in range(b0, b1):
+            out[N_PLANT + i, b] = 0.0 if sampled else R[z + i, b]
+    for k in range(no):
+        for b in range(b0, b1):
+            out[N_PLANT + nc + k, b] = 0.0 if sampled else R[z + nc + N_U + k, b]
+
+
+@numba.njit(**BLOCK)
+def log_signals(R, src, force, actuator, signals, row, b):
+    """The applied signals of lane b into signals[b, row] (layout.SIG_*); src: R's row of the
+    command that reached the actuators."""
     for r in range(N_U):
-        w[W_SIG + SIG_CMD + r] = w[W_CMD + r]
-        w[W_SIG + SIG_DELAYED + r] = w[src + r]
-        w[W_SIG + SIG_U + r] = w[W_U + r]
-    if sz.actuator != ACT_IDEAL:
+        signals[b, row, SIG_CMD + r] = R[R_CMD + r, b]
+        signals[b, row, SIG_DELAYED + r] = R[src + r, b]
+        signals[b, row, SIG_U + r] = R[R_U + r, b]
+    if actuator != ACT_IDEAL:
         for i in range(N_ROTORS):
-            w[W_SIG + SIG_ROTOR + i] = w[W_F + i]
-            w[W_SIG + SIG_ROTOR_CMD + i] = w[W_F_CMD + i]
-    for k in range(3):
-        w[W_SIG + SIG_FORCE + k] = force[k]
+            signals[b, row, SIG_ROTOR + i] = R[R_F + i, b]
+            signals[b, row, SIG_ROTOR_CMD + i] = R[R_F_CMD + i, b]
+    for k in range(N_FORCE):
+        signals[b, row, SIG_FORCE + k] = force[k, b]
 
 
 @numba.njit(**JIT)
-def derivative(X, ref, force, stage, p, ctl: Controller, obs: Observer, act: Actuators, sz: Schedule,
-               w, buf, out):
-    """:func:`evaluate` as a function of its own (for Python callers and the last logged row)."""
-    evaluate(X, ref, force, stage, p, ctl, obs, act, sz, w, buf, out)
+def derivative(X, ref, force, P, ctl: Controller, act: Actuators, sz: Schedule, noise, out):
+    """dX/dt of every lane of X (n_tot, nb) at stage 0, for Python callers: noise (16, nb) given,
+    the held command zero, a fresh latency buffer (du = 0 in flight)."""
+    nb = X.shape[1]
+    R = registers(sz.n_ctrl, sz.n_obs, nb)
+    for i in range(N_PLANT):
+        for b in range(nb):
+            R[R_NOISE + i, b] = noise[i, b]
+    buf = np.zeros((max(sz.delay_stages, 1), N_U, nb))
+    evaluate(X, ref, force, np.int64(0), P, ctl, act, sz, R, lane_scratch(), buf, out, np.int64(0), nb)
 
 
 # --------------------------------------------------------------------------- disturbances
 @numba.njit(**JIT)
-def apply_pushes(X, step, pushes, p, w):
-    """Velocity jumps of the impulses due at the boundary of ``step``."""
-    for k in range(pushes.shape[0]):
-        if int(pushes[k, PUSH_STEP]) == step:
-            jump = w[W_JUMP:W_JUMP + 5]
-            _impulse_jump(X, p, pushes[k, PUSH_J:PUSH_J + 3], pushes[k, PUSH_TO_POLE] != 0.0, jump)
+def apply_pushes(X, step, pushes, P, b, lane, jump):
+    """Velocity jumps of lane b's impulses due at the boundary of ``step``."""
+    xb, _, pb, _, _ = lane
+    for k in range(pushes.shape[1]):
+        if int(pushes[b, k, PUSH_STEP]) == step:
+            for i in range(N_PLANT):
+                xb[i] = X[i, b]
+            for j in range(pb.shape[0]):
+                pb[j] = P[j, b]
+            _impulse_jump(xb, pb, pushes[b, k, PUSH_J:PUSH_J + 3], pushes[b, k, PUSH_TO_POLE] != 0.0, jump)
             for i in range(5):
-                X[IMPULSE_ROWS[i]] += jump[i]
+                X[IMPULSE_ROWS[i], b] += jump[i]
 
 
 # --------------------------------------------------------------------------- integration
-@numba.njit(**JIT)
-def _member(X, ref, dt, p, ctl, obs, act, dist, nz, lim, sz, states, signals):
-    """Integrate one run; returns (status, number of logged rows)."""
-    w = work(sz.n_ctrl)
-    buf = np.zeros((max(sz.delay_stages, 1), N_U))  # the latency buffer: one command per RK4 evaluation
-    sig = w[W_SIG:W_SIG + N_SIG]
-    nt = X.shape[0]
-    nsub = sz.nsub
-    h = dt / nsub
-    K = np.empty((STAGES, nt))  # RK4's four slopes
-    tmp = np.empty(nt)
-    rows = dist.force.shape[0]
-    apply_pushes(X, 0, dist.pushes, p, w)
-    states[0] = X
-    status = COMPLETED
-    n_valid = sz.nsteps + 1
-    for step in range(sz.nsteps):
-        force = dist.force[min(step, rows - 1)]
-        if sz.sample_every > 0 and step % sz.sample_every == 0:
-            noise_at(step * dt, nz.values, nz.channels, nz.sample_times, w)
-            sample_controller(X, ref[2 * step * nsub], ctl, obs, sz, w, True)
-        for sub in range(nsub):
-            g = step * nsub + sub
-            noise_at(g * h, nz.values, nz.channels, nz.sample_times, w)
-            for s in range(STAGES):
-                # evaluation s at X + a_s h k_(s-1): a = 0, 1/2, 1/2, 1 at t + 0, h/2, h/2, h
-                at = X
-                if s > 0:
-                    a = 0.5 * h if s < 3 else h
-                    for i in range(nt):
-                        tmp[i] = X[i] + a * K[s - 1, i]
-                    at = tmp
-                evaluate(at, ref[2 * g + (s + 1) // 2], force, STAGES * g + s, p, ctl, obs, act, sz, w, buf, K[s])
-                if s == 0 and sub == 0:
-                    signals[step] = sig
-            for i in range(nt):
-                X[i] += h / 6.0 * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
+@numba.njit(**BLOCK)
+def check_lanes(X, step, lim: Limits, status, n_valid):
+    """After logged step ``step``: stop every running lane that diverged, dropped the pole or
+    left its bounds (status, rows logged); returns the number still running."""
+    running = 0
+    for b in range(X.shape[1]):
+        if status[b] != RUNNING:
+            continue
         finite = True
-        for i in range(nt):
-            if not np.isfinite(X[i]):
+        for i in range(X.shape[0]):
+            if not np.isfinite(X[i, b]):
                 finite = False
         if not finite:
-            return DIVERGED, step + 1
-        apply_pushes(X, step + 1, dist.pushes, p, w)
-        states[step + 1] = X
-        if X[P_A] * X[P_A] + X[P_B] * X[P_B] >= lim.pole_lim2:
-            status, n_valid = POLE_DROPPED, step + 2
-            break
-        out = False
+            status[b], n_valid[b] = DIVERGED, step + 1
+            continue
+        if X[P_A, b] * X[P_A, b] + X[P_B, b] * X[P_B, b] >= lim.pole_lim2[b]:
+            status[b], n_valid[b] = POLE_DROPPED, step + 2
+            continue
         for i in range(N_PLANT):
-            if X[i] < lim.lo[i] or X[i] > lim.hi[i]:
-                out = True
-        if out:
-            status, n_valid = OUT_OF_BOUNDS, step + 2
-            break
-    # the signals of the last logged row: one more evaluation, nothing integrated
-    last = n_valid - 1
-    g = last * nsub
-    noise_at(g * h, nz.values, nz.channels, nz.sample_times, w)
-    if sz.sample_every > 0 and last % sz.sample_every == 0:
-        sample_controller(X, ref[2 * g], ctl, obs, sz, w, False)
-    derivative(X, ref[2 * g], dist.force[min(last, rows - 1)], STAGES * g, p, ctl, obs, act, sz, w, buf, tmp)
-    signals[last] = sig
-    return status, n_valid
+            if X[i, b] < lim.lo[i, b] or X[i, b] > lim.hi[i, b]:
+                status[b], n_valid[b] = OUT_OF_BOUNDS, step + 2
+        if status[b] == RUNNING:
+            running += 1
+    return running
 
 
 @numba.njit(**JIT)
-def integrate(X0, ref, dt, P, C: Controller, O: Observer, A: Actuators, D: Disturbances, N: Noise,
-              L: Limits, sz: Schedule, states, signals, status, n_valid):
-    """RK4 over a batch: member b gets row b of every stacked array.
+def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: Noise, L: Limits, sz: Schedule,
+              states, signals, status, n_valid):
+    """RK4 over a batch of lanes.
 
     Parameters
     ----------
-    X0 : (nb, n_tot) initial states; ref : (2 nsteps nsub + 1, 3) reference at every half substep, m
-    dt : logged step, s; P : (nb, 9) plant parameters
-    C, O, A, D, N, L : named tuples of stacked arrays (see their docstrings); sz : :class:`Schedule`
+    X0 : (n_tot, nb) initial states; ref : (2 nsteps nsub + 1, 3) reference at every half substep, m
+    dt : logged step, s; P : (9, nb) plant parameters
+    C, A, D, N, L : named tuples of lane arrays (see their docstrings); sz : :class:`Schedule`
     states : (nb, nsteps + 1, n_tot), signals : (nb, nsteps + 1, N_SIG) — filled up to n_valid[b]
     status, n_valid : (nb,) int — layout status code, logged rows
     """
-    for b in range(X0.shape[0]):
-        ctl = Controller(C.ustar[b], C.A[b], C.B[b], C.C[b], C.D[b], C.observer_feedback[b])
-        obs = Observer(O.A[b], O.B[b])
-        act = Actuators(A.mix[b], A.unmix[b], A.f_min[b], A.f_max[b], A.tau[b])
-        dist = Disturbances(D.force[b], D.pushes[b])
-        nz = Noise(N.values[b], N.channels, N.sample_times)
-        lim = Limits(L.pole_lim2[b], L.lo[b], L.hi[b])
-        code, rows = _member(X0[b].copy(), ref, dt, P[b], ctl, obs, act, dist, nz, lim, sz, states[b],
-                             signals[b])
-        status[b] = code
-        n_valid[b] = rows
+    nt, nb = X0.shape
+    X = X0.copy()
+    nsub, nc, no = sz.nsub, sz.n_ctrl, sz.n_obs
+    h = dt / nsub
+    R = registers(nc, no, nb)
+    buf = np.zeros((max(sz.delay_stages, 1), N_U, nb))  # the latency buffer: one command per RK4 evaluation
+    lane = lane_scratch()
+    jump = np.zeros(5)
+    K = np.empty((nt, nb))     # the slope of the current RK4 evaluation
+    Ksum = np.empty((nt, nb))  # k1 + 2 k2 + 2 k3 + k4, summed left to right as the evaluations come
+    S = np.empty((nt, nb))     # the state an evaluation sees
+    src = R_DELAYED if sz.delay_stages else R_CMD
+    rows = D.force.shape[0]
+    first = np.int64(0)
+    for b in range(nb):
+        status[b] = RUNNING
+        apply_pushes(X, first, D.pushes, P, b, lane, jump)
+        for i in range(nt):
+            states[b, 0, i] = X[i, b]
+    running = nb
+    last = first - 1  # >= 0: a logged row whose signals the final evaluation gives (lanes ending there)
+    for step in range(sz.nsteps + 1):
+        if step == sz.nsteps or running == 0:  # the end: the last row of every lane still running
+            for b in range(nb):
+                if status[b] == RUNNING:
+                    status[b], n_valid[b] = COMPLETED, step + 1
+            last = step
+        if last >= 0:
+            # the signals of each lane's last logged row: one more evaluation, nothing integrated
+            g = last * nsub
+            force = D.force[min(last, rows - 1)]
+            for b in range(nb):
+                if status[b] == RUNNING or status[b] == DIVERGED or n_valid[b] != last + 1:
+                    continue
+                noise_at(g * h, N, R, b, b + 1)
+                if sz.sample_every > 0 and last % sz.sample_every == 0:
+                    sample_controller(X, ref[2 * g], C, nc, no, R, b, b + 1)
+                evaluate(X, ref[2 * g], force, STAGES * g, P, C, A, sz, R, lane, buf, S, b, b + 1)
+                log_signals(R, src, force, sz.actuator, signals, last, b)
+            last = -1
+        if step == sz.nsteps or running == 0:
+            break
+        force = D.force[min(step, rows - 1)]
+        if sz.sample_every > 0 and step % sz.sample_every == 0:
+            noise_at(step * dt, N, R, first, nb)
+            z = sample_controller(X, ref[2 * step * nsub], C, nc, no, R, first, nb)
+            step_filters(X, z, nc, no, R, first, nb)
+        for sub in range(nsub):
+            g = step * nsub + sub
+            noise_at(g * h, N, R, first, nb)
+            for s in range(STAGES):
+                # evaluation s at X + a_s h k_(s-1): a = 0, 1/2, 1/2, 1 at t + 0, h/2, h/2, h
+                a = 0.0 if s == 0 else (0.5 * h if s < 3 else h)
+                for i in range(nt):
+                    for b in range(nb):
+                        S[i, b] = X[i, b] if s == 0 else X[i, b] + a * K[i, b]
+                evaluate(S, ref[2 * g + (s + 1) // 2], force, STAGES * g + s, P, C, A, sz, R, lane, buf, K,
+                         first, nb)
+                w = 1.0 if s == 0 or s == 3 else 2.0
+                for i in range(nt):
+                    for b in range(nb):
+                        Ksum[i, b] = K[i, b] if s == 0 else Ksum[i, b] + w * K[i, b]
+                if s == 0 and sub == 0:
+                    for b in range(nb):
+                        if status[b] == RUNNING:
+                            log_signals(R, src, force, sz.actuator, signals, step, b)
+            for i in range(nt):
+                for b in range(nb):
+                    X[i, b] += h / 6.0 * Ksum[i, b]
+        for b in range(nb):
+            if status[b] == RUNNING:
+                apply_pushes(X, step + 1, D.pushes, P, b, lane, jump)
+        running = check_lanes(X, step, L, status, n_valid)
+        for b in range(nb):
+            if status[b] == RUNNING or (status[b] != DIVERGED and n_valid[b] == step + 2):
+                for i in range(nt):
+                    states[b, step + 1, i] = X[i, b]
+                if status[b] != RUNNING:
+                    last = step + 1  # this lane stopped: its last row is evaluated before the next step

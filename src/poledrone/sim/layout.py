@@ -36,23 +36,17 @@ SIG_ROTOR_CMD = SIG_ROTOR + N_ROTORS  # rotor commands from the mixer, before sa
 SIG_FORCE = SIG_ROTOR_CMD + N_ROTORS  # disturbance force on the drone (3), N
 N_SIG = SIG_FORCE + N_FORCE
 
-# the kernel's scratch vector of one run (one flat array: no array objects to reference-count
-# per evaluation); the controller's next filter states follow at W_C_NEXT (n_c of them)
-W_NOISE = 0                        # measurement noise on the 16 states, held over the step
-W_Y = W_NOISE + N_PLANT            # measured state
-W_E = W_Y + N_PLANT                # the controller's input (error)
-W_CMD = W_E + N_PLANT              # controller output du (4)
-W_HELD = W_CMD + N_U               # held du of a sampled controller (4)
-W_DELAYED = W_HELD + N_U           # du after the latency (4)
-W_U = W_DELAYED + N_U              # thrust and torques to the plant (4)
-W_V = W_U + N_U                    # commanded thrust and torques, u* + du (4)
-W_F_CMD = W_V + N_U                # rotor commands (4)
-W_F = W_F_CMD + N_ROTORS           # rotor thrusts delivered (4)
-W_YO = W_F + N_ROTORS              # the observer's measured inputs (4)
-W_XH_NEXT = W_YO + N_OBS           # the observer's next sample (4)
-W_JUMP = W_XH_NEXT + N_OBS         # velocity jump of an impulse (5)
-W_SIG = W_JUMP + 5                 # the signals of this evaluation (N_SIG), copied to the log
-W_C_NEXT = W_SIG + N_SIG
+# rows of the kernel's signal registers R (rows, lanes): the signals of one evaluation; the
+# controller's input v = [c; e; xh; y_obs] starts at R_V and its output z follows v
+R_NOISE = 0                        # measurement noise on the 16 states, held over the step
+R_Y = R_NOISE + N_PLANT            # measured state
+R_CMD = R_Y + N_PLANT              # controller output du (4)
+R_HELD = R_CMD + N_U               # held du of a sampled controller (4)
+R_DELAYED = R_HELD + N_U           # du after the latency (4)
+R_U = R_DELAYED + N_U              # thrust and torques to the plant (4), N, N m
+R_F_CMD = R_U + N_U                # rotor commands (4), N
+R_F = R_F_CMD + N_ROTORS           # rotor thrusts delivered (4), N
+R_V = R_F + N_ROTORS               # controller input v (n_c + 16 + 2 n_obs), then its output z (n_c + 4 + n_obs)
 
 # actuator kinds
 ACT_IDEAL, ACT_ROTORS = 0, 1
@@ -64,4 +58,5 @@ STAGES = 4  # RK4 evaluations per (sub)step; the latency buffer holds one comman
 
 # run status
 COMPLETED, POLE_DROPPED, DIVERGED, OUT_OF_BOUNDS = 0, 1, 2, 3
+RUNNING = -1  # a lane still integrating (never a final status)
 STATUS = ("completed", "pole_dropped", "diverged", "out_of_bounds")

@@ -29,7 +29,7 @@ from ..model.plant import hover, plant_vector
 from . import kernel
 from .actuators import mixer
 from .disturbances import force_schedule, push_table
-from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_ROTORS, N_U, STAGES, W_NOISE
+from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_ROTORS, N_U, STAGES
 from .noise import NoiseSchedule, noise_schedule
 
 STABILITY_LIMIT = 2.5  # |lambda| h kept below this (RK4's region reaches 2.6 in every left-half direction)
@@ -159,33 +159,73 @@ def schedule(m: LoopMatrices, *, nsub: int, nsteps: int) -> kernel.Schedule:
                            n_lag=m.n_lag, actuator=m.actuator)
 
 
-def stacked(mats: list[LoopMatrices]) -> dict:
-    """The kernel's named tuples with each array stacked over the runs (leading axis: member)."""
-    st = lambda name, dtype=float: np.ascontiguousarray(np.stack([getattr(m, name) for m in mats]), dtype=dtype)
+def _linear(mats: list[LoopMatrices]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The controller and observer of every lane as one sparse map (the batch's union of nonzeros).
+
+    G (rows [dc; du; dxh], columns [c; e; xh; y_obs]) stacks Ac, Bc / Cc, Dc / Ao, Bo.  Returns
+    rows, cols, vals (nnz, nb) — or (nnz, 1) when every lane has the same G — and row_start.
+    """
     m0 = mats[0]
+    nc, no = m0.n_ctrl, m0.n_obs
+    G = np.zeros((nc + N_U + no, nc + N_STATES + 2 * no, len(mats)))
+    for b, m in enumerate(mats):
+        G[:nc, :nc, b], G[:nc, nc:nc + N_STATES, b] = m.Ac, m.Bc
+        G[nc:nc + N_U, :nc, b], G[nc:nc + N_U, nc:nc + N_STATES, b] = m.Cc, m.Dc
+        if no:
+            G[nc + N_U:, nc + N_STATES:nc + N_STATES + no, b] = m.Ao
+            G[nc + N_U:, nc + N_STATES + no:, b] = m.Bo
+    rows, cols = np.nonzero(np.any(G != 0.0, axis=2))  # row-major: each row's columns ascending
+    start = np.searchsorted(rows, np.arange(G.shape[0] + 1)).astype(np.int64)  # row i: start[i]:start[i + 1]
+    vals = G[rows, cols, :]
+    if np.array_equal(vals, np.repeat(vals[:, :1], vals.shape[1], axis=1)):  # one design for every lane
+        vals = vals[:, :1]
+    return rows.astype(np.int64), cols.astype(np.int64), np.ascontiguousarray(vals), start
+
+
+def lanes(mats: list[LoopMatrices], *, repeat: int = 1) -> dict:
+    """The kernel's arguments for a batch: every array with the run (lane) as its last axis.
+
+    ``repeat`` copies a single loop into that many lanes (``mats`` of length one).
+    """
+    if repeat > 1:
+        (m,) = mats
+        one = lanes([m])
+        tile = lambda a: np.ascontiguousarray(np.repeat(a, repeat, axis=-1))
+        rep = lambda t: type(t)(*(tile(a) for a in t))  # every field has a lane axis
+        ctl = one["C"]._replace(ustar=tile(one["C"].ustar), observer_feedback=tile(one["C"].observer_feedback))
+        return dict(X0=tile(one["X0"]), P=tile(one["P"]), C=ctl, A=rep(one["A"]),
+                    D=kernel.Disturbances(force=tile(one["D"].force), pushes=np.repeat(one["D"].pushes, repeat, 0)),
+                    N=one["N"]._replace(values=tile(one["N"].values)), L=rep(one["L"]))
+    last = lambda name, dtype=float: np.ascontiguousarray(np.stack([getattr(m, name) for m in mats], axis=-1),
+                                                          dtype=dtype)
+    m0 = mats[0]
+    rows, cols, vals, start = _linear(mats)
     return dict(
-        X0=st("x0"), P=st("p"),
-        C=kernel.Controller(ustar=st("ustar"), A=st("Ac"), B=st("Bc"), C=st("Cc"), D=st("Dc"),
-                            observer_feedback=st("use_obs", bool)),
-        O=kernel.Observer(A=st("Ao"), B=st("Bo")),
-        A=kernel.Actuators(mix=st("mix"), unmix=st("unmix"), f_min=st("f_min"), f_max=st("f_max"), tau=st("tau")),
-        D=kernel.Disturbances(force=st("force"), pushes=st("pushes")),
-        N=kernel.Noise(values=np.ascontiguousarray(np.stack([m.noise.values for m in mats])),
-                       channels=m0.noise.channels, sample_times=np.ascontiguousarray(m0.noise.sample_times, float)),
-        L=kernel.Limits(pole_lim2=st("pole_lim2"), lo=st("lo"), hi=st("hi")),
+        X0=last("x0"), P=last("p"),
+        C=kernel.Controller(ustar=last("ustar"), rows=rows, cols=cols, vals=vals, row_start=start,
+                            observer_feedback=last("use_obs", bool)),
+        A=kernel.Actuators(mix=last("mix"), unmix=last("unmix"), f_min=last("f_min"), f_max=last("f_max"),
+                           tau=last("tau")),
+        D=kernel.Disturbances(force=last("force"),
+                              pushes=np.ascontiguousarray(np.stack([m.pushes for m in mats]), dtype=float)),
+        N=kernel.Noise(values=np.ascontiguousarray(np.stack([m.noise.values for m in mats], axis=-1), dtype=float),
+                       channels=np.ascontiguousarray(m0.noise.channels, dtype=np.int64),
+                       sample_times=np.ascontiguousarray(m0.noise.sample_times, float)),
+        L=kernel.Limits(pole_lim2=last("pole_lim2"), lo=last("lo"), hi=last("hi")),
     )
 
 
-def _one(m: LoopMatrices, noise16: np.ndarray) -> tuple:
-    """The kernel's arguments for one evaluation of this loop: ctl, obs, act, schedule, scratch, buffer."""
-    sz = schedule(m, nsub=1, nsteps=0)
-    w = kernel.work(sz.n_ctrl)
-    w[W_NOISE:W_NOISE + N_STATES] = noise16
-    c = np.ascontiguousarray
-    ctl = kernel.Controller(ustar=m.ustar, A=c(m.Ac), B=c(m.Bc), C=c(m.Cc), D=c(m.Dc),
-                            observer_feedback=np.bool_(m.use_obs))
-    act = kernel.Actuators(mix=m.mix, unmix=m.unmix, f_min=float(m.f_min), f_max=float(m.f_max), tau=float(m.tau))
-    return ctl, kernel.Observer(A=c(m.Ao), B=c(m.Bo)), act, sz, w, np.zeros((max(sz.delay_stages, 1), N_U))
+def _derivatives(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, noise16: np.ndarray,
+                 force: np.ndarray) -> np.ndarray:
+    """dX/dt at every column of X (n_tot, k): one compiled call, the loop copied into k lanes."""
+    k = X.shape[1]
+    args = lanes([m], repeat=k)
+    out = np.zeros(X.shape)
+    kernel.derivative(np.ascontiguousarray(X, dtype=float), np.ascontiguousarray(ref, dtype=float),
+                      np.ascontiguousarray(np.repeat(np.asarray(force, float)[:, None], k, axis=1)), args["P"],
+                      args["C"], args["A"], schedule(m, nsub=1, nsteps=0),
+                      np.ascontiguousarray(np.repeat(np.asarray(noise16, float)[:, None], k, axis=1)), out)
+    return out
 
 
 def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, noise16: np.ndarray,
@@ -203,11 +243,8 @@ def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, n
     noise16 : (16,) — measurement noise on each state
     force : (3,) — disturbance force, N (default: the loop's force at t = 0)
     """
-    out = np.zeros(X.size)
-    f = m.force[0] if force is None else np.asarray(force, float)
-    kernel.derivative(np.ascontiguousarray(X, dtype=float), np.asarray(ref, float),
-                      np.ascontiguousarray(f, dtype=float), 0, m.p, *_one(m, np.asarray(noise16, float)), out)
-    return out
+    f = m.force[0] if force is None else force
+    return _derivatives(m, np.asarray(X, float)[:, None], ref=ref, noise16=noise16, force=f)[:, 0]
 
 
 def fastest_mode(m: LoopMatrices) -> float:
@@ -216,20 +253,14 @@ def fastest_mode(m: LoopMatrices) -> float:
 
     Returns inf when the linearization is not finite (the caller refuses such a loop).
     """
-    X0 = m.x0.copy()
+    X0 = m.x0
     n = X0.size
-    J = np.empty((n, n))
-    z3, force = np.zeros(3), np.ascontiguousarray(m.force[0])
-    args = _one(m, np.zeros(N_STATES))
-    fp, fm = np.empty(n), np.empty(n)
-    for k in range(n):
-        dx = 1e-6 * max(1.0, abs(X0[k]))
-        xp, xm = X0.copy(), X0.copy()
-        xp[k] += dx
-        xm[k] -= dx
-        kernel.derivative(xp, z3, force, 0, m.p, *args, fp)
-        kernel.derivative(xm, z3, force, 0, m.p, *args, fm)
-        J[:, k] = (fp - fm) / (2 * dx)
+    dx = 1e-6 * np.maximum(1.0, np.abs(X0))
+    cols = np.repeat(X0[:, None], 2 * n, axis=1)
+    cols[np.arange(n), np.arange(n)] += dx       # columns 0..n-1: X0 + dx_k e_k
+    cols[np.arange(n), n + np.arange(n)] -= dx   # columns n..2n-1: X0 - dx_k e_k
+    f = _derivatives(m, cols, ref=np.zeros(3), noise16=np.zeros(N_STATES), force=m.force[0])
+    J = (f[:, :n] - f[:, n:]) / (2 * dx)
     if not np.all(np.isfinite(J)):
         return float("inf")
     lam = np.linalg.eigvals(J)
@@ -250,4 +281,4 @@ def substeps_for(lam_max: float, dt: float) -> int:
 
 
 __all__ = ["LoopMatrices", "MAX_SUBSTEPS", "STABILITY_LIMIT", "SimulationError",
-           "closed_loop_derivative", "fastest_mode", "loop_matrices", "schedule", "stacked", "substeps_for", "zoh"]
+           "closed_loop_derivative", "fastest_mode", "lanes", "loop_matrices", "schedule", "substeps_for", "zoh"]

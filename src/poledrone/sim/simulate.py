@@ -29,7 +29,7 @@ from . import kernel
 from .layout import N_SIG
 from .loop import (
     MAX_SUBSTEPS, STABILITY_LIMIT, LoopMatrices, SimulationError, closed_loop_derivative, fastest_mode,
-    loop_matrices, schedule, stacked, substeps_for,
+    lanes, loop_matrices, schedule, substeps_for,
 )
 from .references import reference_positions
 from .result import ESTIMATE_NAMES, SimResult, build_result
@@ -108,7 +108,7 @@ def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None) -
     status = np.zeros(nb, np.int64)
     n_valid = np.zeros(nb, np.int64)
     kernel.integrate(ref=ref, dt=dt, sz=schedule(mats[0], nsub=nsub, nsteps=nsteps), states=states,
-                     signals=signals, status=status, n_valid=n_valid, **stacked(mats))
+                     signals=signals, status=status, n_valid=n_valid, **lanes(mats))
     wall = (_time.perf_counter() - t0) / nb
     return [
         build_result(r.config, r.design, r.loop, states[b, : n_valid[b]], signals[b, : n_valid[b]], int(status[b]),
