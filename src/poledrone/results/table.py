@@ -17,7 +17,7 @@ import io
 import os
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Iterator
 
 from ..config.schema import CircleReference, ExperimentConfig, RotorActuators, SetpointReference
 from ..config.loader import format_value
@@ -142,6 +142,38 @@ def read_rows(path: Path) -> tuple[tuple[str, ...], list[dict[str, str]]]:
         return (), []
     header = tuple(rows[0])
     return header, [dict(zip(header, cells)) for cells in rows[1:] if len(cells) == len(header)]
+
+
+def _lines(path: Path, end: int | None) -> Iterator[str]:
+    """The complete lines of a table (up to byte ``end``), one at a time; a cut-off last line is left out."""
+    with open(path, "rb") as f:
+        read = 0
+        for line in f:
+            read += len(line)
+            if not line.endswith(b"\n") or (end is not None and read > end):
+                return
+            yield line.decode("utf-8")
+
+
+def read_header(path: Path) -> tuple[str, ...]:
+    """The column names of a table, ``()`` for an empty file."""
+    return next((tuple(cells) for cells in csv.reader(_lines(path, None))), ())
+
+
+def iter_rows(path: Path, *, end: int | None = None) -> Iterator[dict[str, str]]:
+    """The rows of a table as :func:`read_rows` gives them, read one at a time (bounded memory).
+
+    ``end`` : read only the first ``end`` bytes (a table is only appended to: its rows as they were
+    when it was ``end`` bytes long)
+    """
+    reader = csv.reader(_lines(path, end))
+    header = next(reader, None)
+    if header is None:
+        return
+    header = tuple(header)
+    for cells in reader:
+        if len(cells) == len(header):
+            yield dict(zip(header, cells))
 
 
 class Table:

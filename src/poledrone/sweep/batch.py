@@ -9,8 +9,8 @@ while preparing, simulating or measuring it, a ``simulation_failed`` row: one po
 stops the sweep), regroups the
 designed points exactly by ``simulate.PreparedRun.batch_key`` (loop structure **and** RK4 substep count), and
 integrates each group in one compiled call, so batching never changes a point's
-integration.  Tasks carry plain data (resolved config dicts), so a batch pickles cheaply
-to a process pool or a Dask worker.
+integration.  Tasks carry plain data (config mappings), so a batch pickles cheaply
+to a process pool or a Dask worker; :class:`Batches` builds them only as they are submitted.
 """
 
 from __future__ import annotations
@@ -24,10 +24,9 @@ import signal
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from ..config.schema import ExperimentConfig, SimulationConfig
-from .grid import Point
 from ..config.loader import resolved_dict, validate
 from ..results.table import DESIGN_FAILED, SIMULATION_FAILED, Row
 
@@ -278,16 +277,46 @@ def _structure(config: ExperimentConfig) -> str:
                        noise], sort_keys=True)
 
 
-def make_batches(points: Iterable[Point], *, workers: int, batch_size: int | None, traces_dir: Path,
-                 save_traces: str, margins: bool = False) -> list[Batch]:
-    """Group points by structure and cut each group into batches."""
-    groups: dict[str, list[Point]] = {}
-    for p in points:
-        groups.setdefault(_structure(p.config), []).append(p)
-    batches = []
-    for members in groups.values():
-        size = batch_size or max(1, min(MAX_BATCH, math.ceil(len(members) / (4 * workers))))
-        for i in range(0, len(members), size):
-            tasks = tuple(Task(id=p.id, values=p.values, config=resolved_dict(p.config)) for p in members[i:i + size])
-            batches.append(Batch(tasks=tasks, traces_dir=str(traces_dir), save_traces=save_traces, margins=margins))
-    return batches
+class Batches:
+    """A sweep's batches, built one at a time as they are iterated (``len`` is known up front).
+
+    Points are grouped by their plan group (the structure :func:`_structure` labels) in order of
+    first appearance, and each group is cut into batches of ``size`` points, in plan order.
+    """
+
+    def __init__(self, points, groups: list[list[int]], sizes: list[int], *, traces_dir: str, save_traces: str,
+                 margins: bool):
+        self.points, self.groups, self.sizes = points, groups, sizes
+        self.traces_dir, self.save_traces, self.margins = traces_dir, save_traces, margins
+
+    def __len__(self) -> int:
+        return sum(math.ceil(len(members) / size) for members, size in zip(self.groups, self.sizes))
+
+    def __iter__(self):
+        points = self.points
+        for members, size in zip(self.groups, self.sizes):
+            for i in range(0, len(members), size):
+                tasks = tuple(Task(id=points.ids[k], values=points.values[k], config=points.data(k))
+                              for k in members[i:i + size])
+                yield Batch(tasks=tasks, traces_dir=self.traces_dir, save_traces=self.save_traces,
+                            margins=self.margins)
+
+
+def make_batches(points, *, workers: int, batch_size: int | None, traces_dir: Path,
+                 save_traces: str, margins: bool = False, skip: frozenset[str] = frozenset()) -> Batches:
+    """Group the points not in ``skip`` by structure and cut each group into batches (built lazily).
+
+    Parameters
+    ----------
+    points : a plan's :class:`~poledrone.sweep.points.PointSet` (ids, values, groups, ``data(i)``)
+    workers : the workers the batches are sized for (about 4 batches per worker and group, at most
+        :data:`MAX_BATCH` points each), unless ``batch_size`` is given
+    skip : ids already done
+    """
+    groups: dict[int, list[int]] = {}
+    for k, (pid, group) in enumerate(zip(points.ids, points.groups)):
+        if pid not in skip:
+            groups.setdefault(group, []).append(k)
+    members = list(groups.values())
+    sizes = [batch_size or max(1, min(MAX_BATCH, math.ceil(len(m) / (4 * workers)))) for m in members]
+    return Batches(points, members, sizes, traces_dir=str(traces_dir), save_traces=save_traces, margins=margins)

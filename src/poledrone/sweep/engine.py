@@ -12,24 +12,30 @@ four steps together, each in its own module:
 - signals (:mod:`~poledrone.sweep.signals`): Ctrl-C or SIGTERM stops the workers, keeps the
   table and raises :class:`SweepInterrupted`; further signals are ignored during the shutdown.
 
-Finished rows go to ``metrics.csv`` (:mod:`poledrone.results.table`) as they arrive.  A local
+Finished rows go to ``metrics.csv`` (:mod:`poledrone.results.table`) as they arrive, and the
+outcome reads them back from there when asked (:class:`TableRows`): memory stays bounded however
+many points a sweep has, since no point's config, batch or row is held longer than needed.  A local
 worker that dies raises :class:`~poledrone.sweep.runners.WorkerDied` (a ``SimulationError``:
 exit 1), the table kept.
 """
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 import sys
 import time
+from collections.abc import Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 from ..config.loader import ConfigError
 from ..config.schema import ExperimentConfig
 from ..results.atomic import remove_dead_temporaries
-from ..results.table import Row, Table, read_rows
+from ..results.table import Row, Table, iter_rows
 from .batch import blas_threads, make_batches
 from .folder import SWEEP_YAML, TABLE_NAME, Folder, merged_grid, owned_folder, prepare_folder, write_spec
 from .options import DEFAULT_RANK, TRACE_MODES, SweepError, SweepOptions
@@ -41,7 +47,7 @@ from .signals import Interrupts
 
 SWEEPS_DIR = Path("results/sweeps")
 __all__ = ["DEFAULT_RANK", "NOT_METRICS", "SWEEP_YAML", "TABLE_NAME", "TRACE_MODES", "Folder", "SweepError",
-           "SweepInterrupted", "SweepOptions", "SweepOutcome", "SweepPlan", "WorkerDied", "merged_grid",
+           "SweepInterrupted", "SweepOptions", "SweepOutcome", "SweepPlan", "TableRows", "WorkerDied", "merged_grid",
            "plan_sweep", "prepare_folder", "run_sweep"]
 
 
@@ -65,9 +71,49 @@ def _short(text: str) -> str:
         return text
 
 
+class TableRows(Sequence):
+    """The latest row of each of a plan's points in a sweep table (cells as strings), read on demand.
+
+    Rows come in the order each point first appears in the table, each with the cells of its
+    last row there (what ``{row["id"]: row for row in rows}`` gives).  Only the table's first
+    ``end`` bytes are read, as the table stood when the sweep ended (it is only appended to).
+    Holds a few numbers per row, never the rows themselves.
+    """
+
+    def __init__(self, table: Path, ids: frozenset[str]):
+        self.table = table
+        self.end = table.stat().st_size
+        first: dict[str, int] = {}  # id -> record number of its first row in the table
+        last: dict[str, int] = {}  # id -> record number of its last row
+        for k, row in enumerate(iter_rows(table, end=self.end)):
+            if row["id"] in ids:
+                first.setdefault(row["id"], k)
+                last[row["id"]] = k
+        self._records = [last[pid] for pid in first]  # output order: first appearance
+
+    def __len__(self) -> int:
+        return len(self._records)
+
+    def __iter__(self) -> Iterator[dict[str, str]]:
+        rows = iter_rows(self.table, end=self.end)
+        if all(a < b for a, b in zip(self._records, self._records[1:])):  # the usual case: table order
+            wanted = set(self._records)
+            yield from (row for k, row in enumerate(rows) if k in wanted)
+            return
+        wanted = set(self._records)  # a point rerun after others: hold the rows (rare)
+        held = {k: row for k, row in enumerate(rows) if k in wanted}
+        yield from (held[k] for k in self._records)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return list(itertools.islice(self, *index.indices(len(self))))
+        i = range(len(self))[index]
+        return next(itertools.islice(self, i, None))
+
+
 @dataclass(frozen=True)
 class SweepOutcome:
-    """A finished sweep: where its table is and the rows of its points (cells as strings)."""
+    """A finished sweep: where its table is and the rows of its points (cells as strings, read from the table)."""
 
     plan: SweepPlan
     out_dir: Path
@@ -75,7 +121,7 @@ class SweepOutcome:
     ran: int
     skipped: int
     elapsed_s: float
-    rows: tuple[dict[str, str], ...]
+    rows: Sequence[dict[str, str]]
     summary: MonteCarloSummary | None = None  # a Monte Carlo sweep's (summary.csv beside the table)
 
     def counts(self) -> dict[str, int]:
@@ -90,10 +136,10 @@ class SweepOutcome:
         from ..results.compare import load_tolerances
 
         direction = load_tolerances().for_metric(metric).direction
-        scored = [(_float(r.get(metric, "")), r) for r in self.rows]
-        scored = [(v, r) for v, r in scored if not math.isnan(v)]
+        scored = ((_float(r.get(metric, "")), r) for r in self.rows)
+        scored = ((v, r) for v, r in scored if not math.isnan(v))
         key = {"higher": lambda v: -v, "closer_to_zero": abs}.get(direction, lambda v: v)
-        return [r for _, r in sorted(scored, key=lambda item: key(item[0]))][:n]
+        return [r for _, r in heapq.nsmallest(n, scored, key=lambda item: key(item[0]))]  # = sorted(...)[:n]
 
     def summary_lines(self, *, rank_by: str = DEFAULT_RANK, n: int = 5) -> list[str]:
         """What ``poledrone sweep`` prints at the end."""
@@ -142,8 +188,8 @@ def run_sweep(config: ExperimentConfig, *, options: SweepOptions = SweepOptions(
     with Interrupts() as interrupts, owned_folder(out_dir):
         folder = prepare_folder(plan, out_dir, resume=options.resume)
         remove_dead_temporaries(out_dir)  # trace files of a worker killed with its sweep
-        count = _Count(total=len(plan.points), already=len({p.id for p in plan.points} & folder.done),
-                       table=out_dir / TABLE_NAME)
+        ids = frozenset(plan.points.ids)
+        count = _Count(total=len(plan.points), already=len(ids & folder.done), table=out_dir / TABLE_NAME)
         try:
             with ExitStack() as stack:
                 try:
@@ -155,16 +201,14 @@ def run_sweep(config: ExperimentConfig, *, options: SweepOptions = SweepOptions(
             raise SweepInterrupted(f"interrupted: {count.where()}") from None
         except WorkerDied as exc:
             raise WorkerDied(f"{exc}: {count.where()}") from None
-    ids = {p.id for p in plan.points}
-    _, rows = read_rows(count.table)
-    latest = {r["id"]: r for r in rows if r["id"] in ids}
-    todo = sum(1 for p in plan.points if p.id not in folder.done)
+    rows = TableRows(count.table, ids)
+    todo = len(ids - folder.done)
     summary = None
     if plan.monte_carlo:
-        summary = summarize(list(latest.values()), metrics=plan.metric_columns)
+        summary = summarize(rows, metrics=plan.metric_columns)
         write_summary(summary, out_dir / SUMMARY_NAME)
     return SweepOutcome(plan=plan, out_dir=out_dir, table=count.table, ran=todo, skipped=count.already,
-                        elapsed_s=time.perf_counter() - t0, rows=tuple(latest.values()), summary=summary)
+                        elapsed_s=time.perf_counter() - t0, rows=rows, summary=summary)
 
 
 @dataclass
@@ -184,13 +228,12 @@ class _Count:
 def _execute(stack: ExitStack, plan: SweepPlan, options: SweepOptions, folder: Folder, out_dir: Path,
              reporter, count: _Count) -> None:
     """Start the runner on ``stack``, write ``sweep.yaml``, and run the points not done into the table."""
-    todo = [p for p in plan.points if p.id not in folder.done]
     stack.enter_context(blas_threads(1))  # tiny matrices: extra BLAS threads only steal cores
     runner, batches = start_runner(
         stack, scheduler=options.scheduler, workers=options.workers,
-        batches_for=lambda slots: make_batches(todo, workers=slots, batch_size=options.batch_size,
-                                               traces_dir=out_dir.resolve(), save_traces=options.save_traces,
-                                               margins=options.margins))
+        batches_for=lambda slots: make_batches(plan.points, skip=folder.done, workers=slots,
+                                               batch_size=options.batch_size, traces_dir=out_dir.resolve(),
+                                               save_traces=options.save_traces, margins=options.margins))
     write_spec(out_dir / SWEEP_YAML, plan)
     table = stack.enter_context(Table(count.table, folder.header))
 
@@ -199,7 +242,7 @@ def _execute(stack: ExitStack, plan: SweepPlan, options: SweepOptions, folder: F
         count.finished += len(rows)
         reporter.done(rows)
 
-    reporter.start(name=plan.name, total=len(todo), skipped=count.already)
+    reporter.start(name=plan.name, total=count.total - count.already, skipped=count.already)
     try:
         runner.run(batches, on_rows)
     finally:

@@ -22,7 +22,7 @@ import yaml
 
 from ..config.loader import ConfigError, resolved_dict, validate
 from ..results.atomic import finish, make_temporary
-from ..results.table import all_metrics, read_rows
+from ..results.table import all_metrics, iter_rows, read_header
 from .grid import config_id, make_axes
 from .options import SweepError
 from .plan import NOT_METRICS, SweepPlan
@@ -196,7 +196,7 @@ def prepare_folder(plan: SweepPlan, out_dir: Path, *, resume: bool) -> Folder:
         why = "its base config differs" if spec.exists() else f"it has no readable {SWEEP_YAML}"
         raise SweepError([f"{out_dir} holds another sweep ({why}): refusing to mix tables; "
                           f"choose another --out or delete the folder"])
-    header, rows = read_rows(table)
+    header = read_header(table)
     if not header:
         return Folder(header=plan.header, done=frozenset())
     metrics = set(all_metrics())
@@ -208,4 +208,4 @@ def prepare_folder(plan: SweepPlan, out_dir: Path, *, resume: bool) -> Folder:
     if missing:
         raise SweepError([f"{table}: columns differ from this sweep's (no column for {', '.join(missing)}): "
                           f"choose another --out"])
-    return Folder(header=header, done=frozenset(row["id"] for row in rows))
+    return Folder(header=header, done=frozenset(row["id"] for row in iter_rows(table)))  # rows read one at a time

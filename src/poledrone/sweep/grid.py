@@ -14,13 +14,13 @@ anything is expanded); ``name`` and ``sweep`` cannot be swept (they are not part
 
 Every point is the base config with its values applied like ``--set`` overrides and is
 validated on its own; all problems are collected and raised together before anything
-runs.  A point is identified by :func:`config_id`, a hash of its canonical resolved
-config (``name`` and ``sweep`` left out), so ``1`` and ``1.0`` are the same point.
+runs (:func:`poledrone.sweep.points.validate_points`).  A point is identified by
+:func:`config_id`, a hash of its canonical resolved config (``name`` and ``sweep`` left
+out), so ``1`` and ``1.0`` are the same point.
 """
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import itertools
 import json
@@ -33,11 +33,10 @@ import numpy as np
 
 from ..config.schema import ExperimentConfig
 from ..config.errors import MAX_SHOWN_SET, clip
-from ..config.loader import ConfigError, Override, format_value, apply_override, parse_override, resolved_dict, validate
+from ..config.loader import ConfigError, format_value, parse_override, resolved_dict
 from .sampling import RANDOM_FORM, draw
 
 ID_LENGTH = 12
-MAX_PROBLEMS = 20
 MAX_VALUES = 100_000  # per swept path
 MAX_POINTS = 100_000  # per sweep (grid combinations, before duplicates are merged)
 NOT_SWEPT = ("name", "sweep")  # left out of a point's id: sweeping them would merge points
@@ -272,51 +271,3 @@ def config_id(config: ExperimentConfig) -> str:
     text = json.dumps(canonical(config), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:ID_LENGTH]
 
-
-def build_points(base: ExperimentConfig, combos: list[tuple[tuple[str, Any], ...]]) -> list[Point]:
-    """Apply each combination to ``base`` and validate it; collect every problem.
-
-    ``design_plant.*`` on a base without a design plant starts from a copy of ``plant``
-    (the design plant defaults to the flown one).  Duplicate points (same id) keep the
-    first occurrence.
-
-    Raises
-    ------
-    ConfigError : one line per problem, naming the point and the key
-    """
-    data = resolved_dict(base)
-    data.pop("sweep", None)
-    points: list[Point] = []
-    seen: set[str] = set()
-    problems: list[str] = []
-    total = len(combos)
-    for index, combo in enumerate(combos):
-        overrides = tuple(
-            Override(path=tuple(key.split(".")), value=value, text=f"{key}={format_value(value)}")
-            for key, value in combo
-        )
-        prefix = f"sweep point {index + 1} of {total} ({label(combo)})"
-        try:
-            point_data = copy.deepcopy(data)
-            for ov in overrides:
-                if ov.path[0] == "design_plant" and "design_plant" not in point_data:
-                    point_data["design_plant"] = copy.deepcopy(point_data["plant"])
-                point_data = apply_override(point_data, ov)
-            config = validate(point_data, source=prefix, overrides=overrides)
-        except ConfigError as exc:
-            for line in exc.problems:
-                for ov in overrides:
-                    line = line.removeprefix(f"--set {ov.text}: ")
-                problems.append(line if line.startswith(prefix) else f"{prefix}: {line}")
-            continue
-        pid = config_id(config)
-        if pid in seen:
-            continue
-        seen.add(pid)
-        points.append(Point(id=pid, values=tuple(combo), config=config))
-    if problems:
-        shown = problems[:MAX_PROBLEMS]
-        if len(problems) > MAX_PROBLEMS:
-            shown.append(f"... and {len(problems) - MAX_PROBLEMS} more problems")
-        raise ConfigError(shown)
-    return points

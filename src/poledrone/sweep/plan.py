@@ -1,15 +1,22 @@
-"""Planning a sweep: the validated points and the table's columns, before any folder or process."""
+"""Planning a sweep: the validated points and the table's columns, before any folder or process.
+
+Every point is validated here, once, before anything runs; the plan keeps each point's id,
+values and batch group (:class:`~poledrone.sweep.points.PointSet`), not its config, so its
+memory does not grow with the configs of a large sweep.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Sequence
 
-from ..config.loader import ConfigError
+from ..config.loader import ConfigError, resolved_dict
 from ..config.schema import ExperimentConfig, SweepConfig
 from ..control.margins import SWEEP_MARGINS
-from ..results.table import columns
-from .grid import Axis, Point, build_points, config_id, expand, make_axes
+from ..results.table import applicable_metrics, columns
+from .batch import _structure
+from .grid import Axis, config_id, expand, make_axes
+from .points import PointSet, validate_points
 
 NOT_METRICS = ("id", "status", "error")
 
@@ -25,7 +32,7 @@ class SweepPlan:
     base_id : :func:`poledrone.sweep.grid.config_id` of ``base``
     axes, zip : the grid
     seed : the seed random axes were drawn with
-    points : one per distinct point, grid order
+    points : one per distinct point, grid order (ids and values kept; ``points[i].config`` rebuilt on demand)
     header : the table's columns
     """
 
@@ -35,7 +42,7 @@ class SweepPlan:
     axes: tuple[Axis, ...]
     zip: bool
     seed: int
-    points: tuple[Point, ...]
+    points: PointSet
     header: tuple[str, ...]
 
     @property
@@ -67,7 +74,14 @@ def plan_sweep(config: ExperimentConfig, *, grid: Sequence[str] = (), zip_: bool
         raise ConfigError([f"--seed must be >= 0 (got {seed})"])
     axes = make_axes(section.grid, extra=grid, seed=seed)
     base = config.model_copy(update={"sweep": None})
-    points = build_points(base, expand(axes, zip_=zip_ or section.zip))
-    header = columns([a.key for a in axes], [p.config for p in points], extra=SWEEP_MARGINS if margins else ())
+    data = resolved_dict(base)
+    data.pop("sweep", None)
+    kinds: dict[tuple[str, ...], ExperimentConfig] = {}  # one config per distinct set of metrics: the columns
+
+    def visit(point: ExperimentConfig) -> None:
+        kinds.setdefault(applicable_metrics(point), point)
+
+    points = validate_points(data, expand(axes, zip_=zip_ or section.zip), group=_structure, visit=visit)
+    header = columns([a.key for a in axes], kinds.values(), extra=SWEEP_MARGINS if margins else ())
     return SweepPlan(name=config.name, base=base, base_id=config_id(base), axes=axes,
-                     zip=zip_ or section.zip, seed=seed, points=tuple(points), header=header)
+                     zip=zip_ or section.zip, seed=seed, points=points, header=header)

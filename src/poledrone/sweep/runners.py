@@ -1,7 +1,9 @@
 """Where a sweep's batches run: this process, a local process pool, or a Dask cluster.
 
 Each runner is a context manager with ``run(batches, on_rows)``, calling ``on_rows`` in
-the parent as each batch finishes (in completion order).  Leaving the context after
+the parent as each batch finishes (in completion order).  Batches are taken from their
+iterable as work is submitted, at most :data:`IN_FLIGHT` per worker at a time, so a sweep's
+memory does not grow with its number of points.  Leaving the context after
 Ctrl-C (or any error) stops the work at once: the pool's workers are terminated (each
 removes its partial trace file first) and queued Dask futures cancelled.  A local worker
 that dies (``kill -9``, the OOM killer) raises :class:`WorkerDied` instead of hanging.
@@ -9,15 +11,16 @@ that dies (``kill -9``, the OOM killer) raises :class:`WorkerDied` instead of ha
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from contextlib import ExitStack
-from typing import Callable
+from typing import Callable, Iterable, Sized
 
 from .batch import Batch, init_worker, run_batch, run_batch_in_worker, warm
 from .options import SweepError
@@ -39,6 +42,7 @@ OnRows = Callable[[list[Row]], None]
 CONNECT_TIMEOUT_S = 10.0  # how long to try reaching a Dask scheduler
 TERMINATE_GRACE_S = 3.0  # how long a terminated worker may take to unwind (compiled code sees no signal)
 PARTIAL_TRACES = ".*.h5.*.tmp"  # results.runfile.write_run's temporary files
+IN_FLIGHT = 2  # batches submitted per worker at a time: one running, one queued behind it
 
 
 class InProcess:
@@ -50,7 +54,7 @@ class InProcess:
     def __exit__(self, *exc) -> None:
         pass
 
-    def run(self, batches: list[Batch], on_rows: OnRows) -> None:
+    def run(self, batches: Iterable[Batch], on_rows: OnRows) -> None:
         for batch in batches:
             on_rows(run_batch(batch))
 
@@ -97,12 +101,27 @@ class LocalPool:
             for tmp in Path(folder).glob(PARTIAL_TRACES):
                 tmp.unlink(missing_ok=True)
 
-    def run(self, batches: list[Batch], on_rows: OnRows) -> None:
-        self.traces_dirs.update(b.traces_dir for b in batches)
-        futures = [self.executor.submit(run_batch_in_worker, batch) for batch in batches]
+    def run(self, batches: Iterable[Batch], on_rows: OnRows) -> None:
+        todo = iter(batches)
+        numbers = itertools.count()
+        pending: dict = {}  # future -> submission number: batches finishing together are reported in that order
+
+        def submit() -> None:
+            while len(pending) < IN_FLIGHT * self.workers:
+                batch = next(todo, None)
+                if batch is None:
+                    return
+                self.traces_dirs.add(batch.traces_dir)
+                pending[self.executor.submit(run_batch_in_worker, batch)] = next(numbers)
+
         try:
-            for future in as_completed(futures):
-                on_rows(future.result())
+            submit()
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in sorted(done, key=pending.__getitem__):
+                    del pending[future]
+                    on_rows(future.result())
+                submit()
         except BrokenProcessPool:
             raise WorkerDied("a sweep worker process died (killed by a signal, or out of memory?)") from None
 
@@ -134,18 +153,29 @@ class DaskCluster:
         workers = self.client.scheduler_info().get("workers", {})
         return max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))
 
-    def run(self, batches: list[Batch], on_rows: OnRows) -> None:
+    def run(self, batches: Iterable[Batch], on_rows: OnRows) -> None:
         from distributed import as_completed
 
-        if not batches:
+        todo = iter(batches)
+        first = next(todo, None)
+        if first is None:
             return
         self.client.run(warm)
-        futures = [self.client.submit(run_batch, batch, pure=False) for batch in batches]
+        pending = {self.client.submit(run_batch, first, pure=False)}
+        pending.update(self.client.submit(run_batch, batch, pure=False)
+                       for batch in itertools.islice(todo, IN_FLIGHT * self.slots() - 1))
+        queue = as_completed(pending)
         try:
-            for future in as_completed(futures):
+            for future in queue:
+                pending.discard(future)
                 on_rows(future.result())
+                batch = next(todo, None)
+                if batch is not None:
+                    future = self.client.submit(run_batch, batch, pure=False)
+                    pending.add(future)
+                    queue.add(future)
         except BaseException:
-            self.client.cancel(futures)  # Ctrl-C or a failed batch: drop what is still queued
+            self.client.cancel(list(pending))  # Ctrl-C or a failed batch: drop what is still queued
             raise
 
 
@@ -158,12 +188,13 @@ def default_workers() -> int:
 
 
 def start_runner(stack: ExitStack, *, scheduler: str | None, workers: int | None,
-                 batches_for: Callable[[int], list[Batch]]) -> tuple[object, list[Batch]]:
+                 batches_for: Callable[[int], Sized]) -> tuple[object, Sized]:
     """Choose and enter (on ``stack``) where the batches run; returns the runner and the batches.
 
     With ``scheduler``, the Dask cluster (batches sized for ``workers``, default its threads);
     otherwise ``min(workers, batches)`` local processes (default all cores), or this process
-    when that is one.  ``batches_for(slots)`` cuts the points into batches for ``slots`` workers.
+    when that is one.  ``batches_for(slots)`` cuts the points into batches for ``slots`` workers
+    (an iterable with a length: :class:`~poledrone.sweep.batch.Batches` builds them as they are taken).
 
     Raises
     ------

@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import csv
 import math
+from array import array
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterable
 
 import numpy as np
 
@@ -95,20 +97,31 @@ def _number(cell: str) -> float:
         return math.nan
 
 
-def summarize(rows: list[dict[str, str]], *, metrics: tuple[str, ...]) -> MonteCarloSummary:
+def summarize(rows: Iterable[dict[str, str]], *, metrics: tuple[str, ...]) -> MonteCarloSummary:
     """Summarize table rows (cells as strings, as :func:`~poledrone.results.table.read_rows` gives them).
+
+    The rows are read once, one at a time; only each metric's values over the completed
+    points are kept (8 bytes a point and metric).
 
     Parameters
     ----------
     rows : one per point (the latest row of each id)
     metrics : the metric columns to summarize
     """
-    done = [r for r in rows if r.get("status") == "completed"]
-    low, high = wilson_interval(len(done), len(rows))
-    rate = len(done) / len(rows) if rows else math.nan
-    quantities = [Quantity("success_rate", len(rows), rate, low, high, f"{CONFIDENCE:.0%} Wilson score interval")]
+    total = completed = 0
+    columns = {name: array("d") for name in metrics}
+    for r in rows:
+        total += 1
+        if r.get("status") != "completed":
+            continue
+        completed += 1
+        for name, column in columns.items():
+            column.append(_number(r.get(name, "")))
+    low, high = wilson_interval(completed, total)
+    rate = completed / total if total else math.nan
+    quantities = [Quantity("success_rate", total, rate, low, high, f"{CONFIDENCE:.0%} Wilson score interval")]
     for name in metrics:
-        values = np.array([_number(r.get(name, "")) for r in done])
+        values = np.frombuffer(columns[name], dtype=float) if columns[name] else np.array([])
         values = values[np.isfinite(values)]
         if values.size:
             p5, p50, p95 = np.percentile(values, PERCENTILES)
@@ -116,7 +129,7 @@ def summarize(rows: list[dict[str, str]], *, metrics: tuple[str, ...]) -> MonteC
             p5 = p50 = p95 = math.nan
         quantities.append(Quantity(name, int(values.size), float(p50), float(p5), float(p95),
                                    "5th to 95th percentile of the completed points"))
-    return MonteCarloSummary(total=len(rows), completed=len(done), quantities=tuple(quantities))
+    return MonteCarloSummary(total=total, completed=completed, quantities=tuple(quantities))
 
 
 def write_summary(summary: MonteCarloSummary, path: Path) -> Path:
