@@ -4,7 +4,10 @@ Runs ``--points`` (default 10 000) short points (the circle, ``--duration`` 1 s 
 the flown mass drawn uniformly, one design) with ``--workers`` processes and
 ``--save-traces none``, and reports the peak resident memory (RSS) of the sweep's own
 process and of its largest worker (``resource.getrusage``: RUSAGE_SELF and RUSAGE_CHILDREN,
-the latter the largest child reaped), beside the same sweep at a tenth of the points.
+the latter the largest child reaped) and the CPU time of that process and of all its workers
+(which a loaded machine inflates less than the wall clock), beside the same sweep at a tenth
+of the points, and the ratio of the two.  Run it with the kernels already compiled (any
+earlier run): a first run compiles them, which alone takes more memory than the sweep.
 
     python benchmarks/bench_memory.py                  # 10 000 points, about a minute on 2 cores
     python benchmarks/bench_memory.py --points 2000
@@ -35,9 +38,10 @@ config = config_from_dict({"name": "bench_memory", "design_plant": {"mass": 0.5}
 t0 = time.perf_counter()
 outcome = run_sweep(config, options=SweepOptions(grid=(f"plant.mass=uniform(0.45, 0.55, {points})",), out=out,
                                                  workers=workers, save_traces="none"), reporter=Quiet())
+me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
 print(json.dumps({"points": len(outcome.rows), "seconds": time.perf_counter() - t0,
-                  "self_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-                  "worker_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
+                  "self_mb": me.ru_maxrss / 1024, "worker_mb": kids.ru_maxrss / 1024,
+                  "self_cpu": me.ru_utime + me.ru_stime, "workers_cpu": kids.ru_utime + kids.ru_stime}))
 """
 
 
@@ -56,11 +60,17 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     print(f"sweep memory: circle {args.duration:g} s at dt 1 ms per point, one design, {args.workers} workers, "
           "no traces")
+    measured = []
     for n in (args.points // 10, args.points):
         t0 = time.perf_counter()
         m = measure(n, args.duration, args.workers)
+        measured.append(m)
         print(f"  {m['points']:>6} points in {m['seconds']:.1f} s: peak RSS sweep process {m['self_mb']:.0f} MB, "
-              f"largest worker {m['worker_mb']:.0f} MB ({time.perf_counter() - t0:.0f} s with start-up)", flush=True)
+              f"largest worker {m['worker_mb']:.0f} MB ({time.perf_counter() - t0:.0f} s with start-up; CPU "
+              f"{m['self_cpu']:.1f} s sweep process, {m['workers_cpu']:.1f} s workers)", flush=True)
+    small, large = measured
+    print(f"  {large['points']} / {small['points']} points: peak RSS x{large['self_mb'] / small['self_mb']:.2f} "
+          f"(sweep process), x{large['worker_mb'] / small['worker_mb']:.2f} (largest worker); bounded means about x1")
     return 0
 
 
