@@ -73,6 +73,7 @@ def test_point_data_is_the_loaders_override_and_leaves_the_base_alone(overrides)
     got = point_data(base, ovs)
     assert got == want and base == pristine
     assert validate(got, source="x") == validate(want, source="x")
+    assert base == pristine  # validating a point (in the planner or a worker) leaves the shared base alone
 
 
 def test_batches_are_built_as_they_are_taken(monkeypatch):
