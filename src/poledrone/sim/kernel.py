@@ -22,8 +22,9 @@ loops create no array objects (numba reference-counts every one with an atomic o
 
 Timing.  Each logged step of ``dt`` is ``nsub`` RK4 substeps.  Measurement noise and the
 disturbance force are held over a step.  With a sample time the controller runs at step
-boundaries every ``sample_every`` steps (exact discrete filters, :mod:`poledrone.sim.loop`)
-and its command is held.  The latency buffer stores the command of every RK4 evaluation
+boundaries every ``sample_every`` steps (exact discrete filters, :mod:`poledrone.sim.loop`),
+inside the first RK4 evaluation of the step (which sees the state of the instant), and its
+command is held.  The latency buffer stores the command of every RK4 evaluation
 (``STAGES`` per substep); evaluation ``s`` applies the command of evaluation
 ``s - delay_stages`` (du = 0, the hover feed-forward, before the first one arrives), so a
 delay of whole steps is exact: the delayed trace is the command trace shifted.
@@ -49,6 +50,7 @@ JIT = dict(cache=True, error_model="numpy")
 # arrays (``_nrt=False``): every array argument of a call would otherwise be counted on entry
 # and exit with atomic operations, which cost more than a block's arithmetic for a single run.
 BLOCK = dict(JIT, _nrt=False)
+LEAF = dict(BLOCK, inline="always")  # blocks inside an evaluation: inlined, compiled once as part of it
 plant_rhs = numba.njit(**JIT)(rhs_coupled)      # the model's plain scalar code, compiled here
 _impulse_jump = numba.njit(**JIT)(impulse_jump)
 
@@ -101,7 +103,7 @@ def noise_at(t, nz: Noise, R, b0, b1):
             R[row, b] = nz.values[j, k, b]
 
 
-@numba.njit(**BLOCK)
+@numba.njit(**LEAF)
 def sense(X, R, b0, b1):
     """Measured plant state y = x + noise (R[R_Y:])."""
     for i in range(N_PLANT):
@@ -110,7 +112,7 @@ def sense(X, R, b0, b1):
 
 
 # --------------------------------------------------------------------------- controller
-@numba.njit(**BLOCK)
+@numba.njit(**LEAF)
 def controller_input(X, ref, fb, nc, no, R, b0, b1):
     """v = [c; e; xh; y_obs] (R[R_V:]): e is the true state (or, where fb, the measured drone
     states and the estimated pole states) minus the position reference; y_obs the observer's
@@ -140,7 +142,7 @@ def controller_input(X, ref, fb, nc, no, R, b0, b1):
             R[at + no + k, b] = R[R_Y + OBS_INPUTS[k], b]
 
 
-@numba.njit(**BLOCK)
+@numba.njit(**LEAF)
 def linear_map(ctl: Controller, R, z, nz, b0, b1):
     """z = G v: R[z:z + nz] from v = R[R_V:] (rows G does not touch are zero).
 
@@ -184,7 +186,7 @@ def linear_map(ctl: Controller, R, z, nz, b0, b1):
             k += 1
 
 
-@numba.njit(**BLOCK)
+@numba.njit(**LEAF)
 def controller(X, ref, ctl: Controller, nc, no, R, b0, b1):
     """The controller's map at state X: v, then z = G v; returns z's first row in R."""
     z = R_V + nc + N_PLANT + 2 * no
@@ -195,19 +197,9 @@ def controller(X, ref, ctl: Controller, nc, no, R, b0, b1):
 
 
 @numba.njit(**BLOCK)
-def sample_controller(X, ref, ctl: Controller, nc, no, R, b0, b1):
-    """A sample instant of the digital controller: the new held command R[R_HELD:]; returns z's
-    first row (the filters' and estimates' next samples follow in R, see :func:`step_filters`)."""
-    z = controller(X, ref, ctl, nc, no, R, b0, b1)
-    for r in range(N_U):
-        for b in range(b0, b1):
-            R[R_HELD + r, b] = R[z + nc + r, b]
-    return z
-
-
-@numba.njit(**BLOCK)
 def step_filters(X, z, nc, no, R, b0, b1):
-    """The filter and observer states step to their next sample (from R[z:], into X)."""
+    """At a sample instant, after :func:`evaluate` sampled: the filter and observer states step to
+    their next sample (from R[z:], into X)."""
     for i in range(nc):
         for b in range(b0, b1):
             X[N_PLANT + i, b] = R[z + i, b]
@@ -217,7 +209,7 @@ def step_filters(X, z, nc, no, R, b0, b1):
 
 
 # --------------------------------------------------------------------------- latency
-@numba.njit(**BLOCK)
+@numba.njit(**LEAF)
 def delay(R, buf, stage, n, b0, b1):
     """R[R_DELAYED:] = the command of RK4 evaluation ``stage - n`` (zero before the first one),
     n > 0; then store this evaluation's command R[R_CMD:]."""
@@ -229,7 +221,7 @@ def delay(R, buf, stage, n, b0, b1):
 
 
 # --------------------------------------------------------------------------- actuators
-@numba.njit(**BLOCK)
+@numba.njit(**LEAF)
 def rotors(X, ustar, act: Actuators, n_lag, src, R, out, b0, b1):
     """Thrust and torques the rotors deliver (R[R_U:]) for the command u* + R[src:src + 4]:
     mixer inverse, saturation to [f_min, f_max], first-order lag (its derivative in out), mixer."""
@@ -255,7 +247,7 @@ def rotors(X, ustar, act: Actuators, n_lag, src, R, out, b0, b1):
 
 
 # --------------------------------------------------------------------------- plant
-@numba.njit(**BLOCK)
+@numba.njit(**LEAF)
 def plant(X, R, P, force, out, lane, b0, b1):
     """dx/dt of the nonlinear model for the input R[R_U:] (the model's scalar code, one lane after
     another through the one-lane scratch ``lane``)."""
@@ -276,23 +268,26 @@ def plant(X, R, P, force, out, lane, b0, b1):
 
 # --------------------------------------------------------------------------- one evaluation
 @numba.njit(**BLOCK)
-def evaluate(X, ref, force, stage, P, ctl: Controller, act: Actuators, sz: Schedule, R, lane, buf, out, b0, b1):
-    """dX/dt (n_tot, nb) of the closed loop at RK4 evaluation ``stage``, lanes b0..b1-1.
+def evaluate(X, ref, force, stage, sample_now, P, ctl: Controller, act: Actuators, sz: Schedule, R, lane, buf, out,
+             b0, b1):
+    """dX/dt (n_tot, nb) of the closed loop at RK4 evaluation ``stage``, lanes b0..b1-1; returns the
+    first row of the controller's output z in R.
 
-    R[R_NOISE:] holds the measurement noise and, with a sample time, R[R_HELD:] the command.
+    R[R_NOISE:] holds the measurement noise.  With a sample time the command is the held one,
+    R[R_HELD:]; at a sample instant (``sample_now``, at the state of the instant) the controller
+    runs first and its command is held from here on (:func:`step_filters` then steps the filters).
     """
     nc, no = sz.n_ctrl, sz.n_obs
     sampled = sz.sample_every > 0
     z = R_V + nc + N_PLANT + 2 * no
-    if sampled:
-        for r in range(N_U):
-            for b in range(b0, b1):
-                R[R_CMD + r, b] = R[R_HELD + r, b]
-    else:
+    if not sampled or sample_now:
         controller(X, ref, ctl, nc, no, R, b0, b1)
-        for r in range(N_U):
-            for b in range(b0, b1):
-                R[R_CMD + r, b] = R[z + nc + r, b]
+    hold = R_HELD if sampled else z + nc  # the command: the held one, or du = z[n_c:n_c + 4] now
+    for r in range(N_U):
+        for b in range(b0, b1):
+            if sampled and sample_now:
+                R[R_HELD + r, b] = R[z + nc + r, b]
+            R[R_CMD + r, b] = R[hold + r, b]
     src = R_CMD
     if sz.delay_stages:  # latency
         delay(R, buf, stage, sz.delay_stages, b0, b1)
@@ -310,6 +305,7 @@ def evaluate(X, ref, force, stage, P, ctl: Controller, act: Actuators, sz: Sched
     for k in range(no):
         for b in range(b0, b1):
             out[N_PLANT + nc + k, b] = 0.0 if sampled else R[z + nc + N_U + k, b]
+    return z
 
 
 @numba.njit(**BLOCK)
@@ -338,7 +334,7 @@ def derivative(X, ref, force, P, ctl: Controller, act: Actuators, sz: Schedule, 
         for b in range(nb):
             R[R_NOISE + i, b] = noise[i, b]
     buf = np.zeros((max(sz.delay_stages, 1), N_U, nb))
-    evaluate(X, ref, force, np.int64(0), P, ctl, act, sz, R, lane_scratch(), buf, out, np.int64(0), nb)
+    evaluate(X, ref, force, np.int64(0), np.bool_(False), P, ctl, act, sz, R, lane_scratch(), buf, out, np.int64(0), nb)
 
 
 # --------------------------------------------------------------------------- disturbances
@@ -432,18 +428,14 @@ def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: N
                 if status[b] == RUNNING or status[b] == DIVERGED or n_valid[b] != last + 1:
                     continue
                 noise_at(g * h, N, R, b, b + 1)
-                if sz.sample_every > 0 and last % sz.sample_every == 0:
-                    sample_controller(X, ref[2 * g], C, nc, no, R, b, b + 1)
-                evaluate(X, ref[2 * g], force, STAGES * g, P, C, A, sz, R, lane, buf, S, b, b + 1)
+                sample_now = sz.sample_every > 0 and last % sz.sample_every == 0
+                evaluate(X, ref[2 * g], force, STAGES * g, sample_now, P, C, A, sz, R, lane, buf, S, b, b + 1)
                 log_signals(R, src, force, sz.actuator, signals, last, b)
             last = -1
         if step == sz.nsteps or running == 0:
             break
         force = D.force[min(step, rows - 1)]
-        if sz.sample_every > 0 and step % sz.sample_every == 0:
-            noise_at(step * dt, N, R, first, nb)
-            z = sample_controller(X, ref[2 * step * nsub], C, nc, no, R, first, nb)
-            step_filters(X, z, nc, no, R, first, nb)
+        sample_step = sz.sample_every > 0 and step % sz.sample_every == 0
         for sub in range(nsub):
             g = step * nsub + sub
             noise_at(g * h, N, R, first, nb)
@@ -453,8 +445,12 @@ def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: N
                 for i in range(nt):
                     for b in range(nb):
                         S[i, b] = X[i, b] if s == 0 else X[i, b] + a * K[i, b]
-                evaluate(S, ref[2 * g + (s + 1) // 2], force, STAGES * g + s, P, C, A, sz, R, lane, buf, K,
-                         first, nb)
+                # a sample instant is the first evaluation of its step: at X, noise and reference of the instant
+                sample_now = sample_step and sub == 0 and s == 0
+                z = evaluate(S, ref[2 * g + (s + 1) // 2], force, STAGES * g + s, sample_now, P, C, A, sz, R, lane, buf,
+                             K, first, nb)
+                if sample_now:  # the filters' next sample; the plant's slopes do not read them
+                    step_filters(X, z, nc, no, R, first, nb)
                 w = 1.0 if s == 0 or s == 3 else 2.0
                 for i in range(nt):
                     for b in range(nb):

@@ -86,7 +86,7 @@ def build_result(config: ExperimentConfig, design: Design, m: LoopMatrices, X: n
     x, c = X[:, :N_STATES], X[:, N_STATES:N_STATES + nc]
     xh = X[:, N_STATES + nc:N_STATES + nc + m.n_obs] if m.n_obs else None
     r = reference_positions(config.reference, t)
-    y = x + m.noise.at(t)
+    y = x + m.noise.at(t) if m.noise.channels.size else x  # noiseless: the measurements are the states
     inputs = S[:, SIG_U:SIG_U + N_U]
     # the non-finite state is not logged: the blow-up happened one step after the last sample
     end = n * sim.dt if code == DIVERGED else (float(t[-1]) if n else 0.0)
