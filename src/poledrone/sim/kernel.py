@@ -51,7 +51,7 @@ JIT = dict(cache=True, error_model="numpy")
 # and exit with atomic operations, which cost more than a block's arithmetic for a single run.
 BLOCK = dict(JIT, _nrt=False)
 LEAF = dict(BLOCK, inline="always")  # blocks inside an evaluation: inlined, compiled once as part of it
-plant_rhs = numba.njit(**JIT)(rhs_coupled)      # the model's plain scalar code, compiled here
+plant_rhs = numba.njit(**BLOCK)(rhs_coupled)    # the model's plain scalar code (allocates nothing), compiled here
 _impulse_jump = numba.njit(**JIT)(impulse_jump)
 
 FEW_LANES = 4  # below this many lanes the linear map runs lane by lane (see linear_map)
