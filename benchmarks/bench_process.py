@@ -43,11 +43,17 @@ def poledrone_cmd() -> list[str]:
     return [str(script)] if script.is_file() else [sys.executable, "-m", "poledrone"]
 
 
+# An installed package has its bytecode (pip compiles it); a checkout gets it on its first import,
+# unless PYTHONDONTWRITEBYTECODE forbids writing it: then every process would compile poledrone's
+# source again (~40 ms that no user pays).  The warm-up run writes it.
+CHILD_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def timed(cmd: list[str]) -> tuple[float, float, str]:
     """(wall s, CPU s = user + sys of the child, stdout); raises if the command fails."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=CHILD_ENV)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if out.returncode != 0:
@@ -104,7 +110,7 @@ def main(argv=None) -> int:
               f"{', '.join(f'{v:.2f}' for v in os.getloadavg())}")
         print(f"  python {sys.version.split()[0]}, numpy {np.__version__}, scipy {scipy.__version__}, "
               f"numba {numba.__version__}, control {control.__version__}")
-        print(f"  poledrone: {' '.join(pd)}")
+        print(f"  poledrone: {' '.join(pd)}; bytecode caches on (as installed)")
         print()
         config = "configs/circle.yaml"
         validate = measure(f"poledrone validate {config}", [*pd, "validate", config],

@@ -173,3 +173,50 @@ def test_a_changed_kernel_source_empties_the_stale_cache(tmp_path):
     (sim / "kernel.py").write_text("x = 2\n")
     assert numba_cache.purge_stale([sim]) == [fresh]  # the source changed: emptied again
     assert numba_cache.fingerprint([sim]) != numba_cache.fingerprint([tmp_path / "nothing"])
+
+
+# --------------------------------------------------------------------------- the console process
+MAIN_PROBE = """
+import atexit, json, sys
+from poledrone.cli import main
+def report():
+    lazy = [m for m in ("numpy.f2py", "numpy.testing") if type(sys.modules.get(m)).__name__ == "_LazyModule"]
+    print(json.dumps({"modules": sorted(sys.modules), "lazy": lazy}), file=sys.__stderr__)
+atexit.register(report)
+sys.argv = ["poledrone", *sys.argv[1:]]
+main()
+"""
+
+
+def test_the_console_run_imports_what_it_uses_and_no_more(tmp_path):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
+    out = subprocess.run([sys.executable, "-c", MAIN_PROBE, "run", str(CONFIGS / "setpoint.yaml"), "--out",
+                          str(tmp_path / "r.h5"), "--set", "simulation.duration=0.5"],
+                         capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stderr.splitlines()[-1])
+    assert _tops(set(got["modules"])) == {"numpy", "scipy", "numba", "h5py"}
+    # scipy touches numpy.f2py and numpy.testing; the command never runs their code
+    assert got["lazy"] == ["numpy.f2py", "numpy.testing"]
+    assert "numpy.f2py.f2py2e" not in got["modules"] and "numpy.testing._private.utils" not in got["modules"]
+
+
+def test_lazy_modules_still_work_when_used():
+    code = ("from poledrone.shell import process_start; process_start(environ={}); import numpy, scipy.linalg; "
+            "import numpy.testing as t; t.assert_allclose(1.0, 1.0); ok = callable(numpy.f2py.get_include); "
+            "print(type(numpy.f2py).__name__, ok)")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["module", "True"]  # loaded on first use
+
+
+def test_openblas_threads_default_to_one_unless_set():
+    from poledrone.shell import process_start
+
+    env: dict[str, str] = {}
+    process_start(environ=env)
+    assert env["OPENBLAS_NUM_THREADS"] == "1"
+    env = {"OPENBLAS_NUM_THREADS": "4"}
+    process_start(environ=env)
+    assert env["OPENBLAS_NUM_THREADS"] == "4"

@@ -510,5 +510,8 @@ def main() -> None:
     import atexit
     import gc
 
+    from .shell import process_start
+
+    process_start()
     atexit.register(gc.freeze)
     app()

@@ -10,12 +10,48 @@ stderr.  :func:`command_process` therefore wraps ``sys.stdout`` so that a reader
 from __future__ import annotations
 
 import errno
+import importlib.machinery
+import importlib.util
 import os
 import signal
 import sys
 import threading
 from contextlib import contextmanager
 from typing import Iterator
+
+# numpy submodules that no command uses but scipy imports: its array-API layer copies every
+# public name of numpy, and numpy imports its submodules on access (these two: about 60 ms)
+UNUSED_MODULES = ("numpy.f2py", "numpy.testing")
+
+
+class _LazyFinder:
+    """A ``sys.meta_path`` finder importing the named modules lazily: the module object at once,
+    its code at the first use of one of its attributes (:class:`importlib.util.LazyLoader`)."""
+
+    def __init__(self, names: tuple[str, ...]):
+        self.names = frozenset(names)
+
+    def find_spec(self, name, path, target=None):
+        if name not in self.names:
+            return None
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return None
+        spec.loader = importlib.util.LazyLoader(spec.loader)
+        return spec
+
+
+def process_start(environ=os.environ) -> None:
+    """What a command process sets up before anything numeric is imported.
+
+    * :data:`UNUSED_MODULES` load lazily (whoever uses one still gets all of it).
+    * OpenBLAS (numpy's and scipy's each) runs single-threaded unless ``OPENBLAS_NUM_THREADS``
+      is set: poledrone's matrices are at most a few dozen rows, and a sweep's workers are
+      processes already.  Only the console command does this, not the library.
+    """
+    if not any(isinstance(f, _LazyFinder) for f in sys.meta_path):
+        sys.meta_path.insert(0, _LazyFinder(UNUSED_MODULES))
+    environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 class QuietOnClose:

@@ -46,7 +46,7 @@ Gravity = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=100)
 class Strict(BaseModel):
     """Base model: unknown keys rejected, no coercion, no NaN/inf, frozen."""
 
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False, defer_build=True)
 
 
 # --------------------------------------------------------------------------- plant
