@@ -220,3 +220,19 @@ def test_openblas_threads_default_to_one_unless_set():
     env = {"OPENBLAS_NUM_THREADS": "4"}
     process_start(environ=env)
     assert env["OPENBLAS_NUM_THREADS"] == "4"
+
+
+def test_long_commands_turn_the_garbage_collector_back_on(tmp_path):
+    import gc
+
+    was = gc.isenabled()
+    try:
+        for args, on in ((["validate", str(CONFIGS / "circle.yaml")], False),
+                         (["plot", str(tmp_path / "none.h5")], True),  # a bad path: exit 2, after the callback
+                         (["sweep", str(tmp_path / "none.yaml")], True),
+                         (["compare", str(tmp_path / "a.csv"), str(tmp_path / "b.csv")], False)):
+            gc.disable()  # as main() leaves it
+            CliRunner().invoke(app, args)
+            assert gc.isenabled() is on, args
+    finally:
+        (gc.enable if was else gc.disable)()

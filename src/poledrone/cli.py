@@ -8,6 +8,7 @@ usage.  Every problem is one line on stderr; a traceback reaching the user is a 
 from __future__ import annotations
 
 import functools
+import gc
 import json
 import math
 import sys
@@ -279,6 +280,7 @@ def _report_run(outcome, *, json_out: bool, plot: bool) -> None:
         print(f"wrote {outcome.path}")
         _print_metrics(metrics)
     if plot:
+        gc.enable()  # figures are reference cycles (see main)
         from .plot.run import plot_run
 
         for path in plot_run(outcome.path, out_dir=outcome.path.parent):
@@ -492,26 +494,37 @@ def _version(value: bool) -> None:
         raise typer.Exit(0)
 
 
+# Commands whose in-process work is long or makes figures (reference cycles): they run with the
+# garbage collector on.  The others (validate, design, run, compare) are short and allocate mostly
+# modules, classes and arrays that live until the process exits.
+COLLECTING = frozenset({"sweep", "reproduce", "robustness", "plot", "plot-weights"})
+
+
 @app.callback()
 def _root(
+    ctx: typer.Context,
     version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
                                           help="Print the version and exit.")] = False,
 ) -> None:
     """poledrone: FS-LQR experiments on a pole-balancing quadcopter (thesis reproduction)."""
+    if ctx.invoked_subcommand in COLLECTING:
+        gc.enable()
 
 
 def main() -> None:
     """Console entry point.
 
-    At exit the objects left are frozen out of the garbage collector's last pass: walking
-    numba's and scipy's object graphs once more costs about 0.2 s and frees nothing the process
-    does not free anyway.
+    The garbage collector is off while a command imports numba, scipy and h5py (about 0.1 s of
+    collections over objects that live until exit) and stays off for the short commands; the
+    :data:`COLLECTING` ones, and ``run --plot`` for its figures, turn it back on.  At exit the
+    objects left are frozen out of the collector's last pass: walking numba's and scipy's object
+    graphs once more costs about 0.2 s and frees nothing the process does not free anyway.
     """
     import atexit
-    import gc
 
     from .shell import process_start
 
     process_start()
+    gc.disable()
     atexit.register(gc.freeze)
     app()
