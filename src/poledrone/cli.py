@@ -7,17 +7,28 @@ usage.  Every problem is one line on stderr; a traceback reaching the user is a 
 
 from __future__ import annotations
 
-import functools
 import gc
-import json
-import math
-import sys
-from pathlib import Path
-from typing import Annotated, Optional
 
-import typer
+# Importing typer, pydantic and the schema makes objects that live as long as the process: the
+# garbage collector does not walk them (about 12 ms of passes); frozen, they stay out of its later
+# passes too (they are still freed when unreferenced).  Its state is restored afterwards.
+_collecting = gc.isenabled()
+gc.disable()
+try:
+    import functools
+    import json
+    import math
+    import sys
+    from pathlib import Path
+    from typing import Annotated, Optional
 
-from .config.loader import ConfigError, load_config, resolved_dict
+    import typer
+
+    from .config.loader import ConfigError, load_config, resolved_dict
+finally:
+    gc.freeze()
+    if _collecting:
+        gc.enable()
 
 app = typer.Typer(
     add_completion=False,
@@ -280,7 +291,7 @@ def _report_run(outcome, *, json_out: bool, plot: bool) -> None:
         print(f"wrote {outcome.path}")
         _print_metrics(metrics)
     if plot:
-        gc.enable()  # figures are reference cycles (see main)
+        _collect_from_here()  # figures are reference cycles (see main)
         from .plot.run import plot_run
 
         for path in plot_run(outcome.path, out_dir=outcome.path.parent):
@@ -494,6 +505,12 @@ def _version(value: bool) -> None:
         raise typer.Exit(0)
 
 
+def _collect_from_here() -> None:
+    """Turn the garbage collector on for what follows; what the start-up made stays out of its passes."""
+    gc.freeze()
+    gc.enable()
+
+
 # Commands whose in-process work is long or makes figures (reference cycles): they run with the
 # garbage collector on.  The others (validate, design, run, compare) are short and allocate mostly
 # modules, classes and arrays that live until the process exits.
@@ -508,7 +525,7 @@ def _root(
 ) -> None:
     """poledrone: FS-LQR experiments on a pole-balancing quadcopter (thesis reproduction)."""
     if ctx.invoked_subcommand in COLLECTING:
-        gc.enable()
+        _collect_from_here()
 
 
 def main() -> None:
@@ -516,9 +533,10 @@ def main() -> None:
 
     The garbage collector is off while a command imports numba, scipy and h5py (about 0.1 s of
     collections over objects that live until exit) and stays off for the short commands; the
-    :data:`COLLECTING` ones, and ``run --plot`` for its figures, turn it back on.  At exit the
-    objects left are frozen out of the collector's last pass: walking numba's and scipy's object
-    graphs once more costs about 0.2 s and frees nothing the process does not free anyway.
+    :data:`COLLECTING` ones, and ``run --plot`` for its figures, turn it back on, with what was
+    made until then frozen out of its passes.  At exit the objects left are frozen out of the
+    collector's last pass: walking numba's and scipy's object graphs once more costs about 0.2 s
+    and frees nothing the process does not free anyway.
     """
     import atexit
 
