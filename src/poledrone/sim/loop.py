@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -90,6 +91,12 @@ class LoopMatrices:
     @property
     def n_ctrl(self) -> int:
         return self.Ac.shape[0]
+
+    @cached_property
+    def one_lane(self) -> dict:
+        """This loop as the kernel's arguments for a batch of one (:func:`lanes`) and its schedule of
+        one evaluation (``sz``), built once."""
+        return dict(lanes([self]), sz=schedule(self, nsub=1, nsteps=0))
 
 
 def loop_matrices(config: ExperimentConfig, design: Design) -> LoopMatrices:
@@ -219,12 +226,12 @@ def _derivatives(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, noise16: np
                  force: np.ndarray) -> np.ndarray:
     """dX/dt at every column of X (n_tot, k): one compiled call, the loop copied into k lanes."""
     k = X.shape[1]
-    args = lanes([m], repeat=k)
-    out = np.zeros(X.shape)
-    kernel.derivative(np.ascontiguousarray(X, dtype=float), np.ascontiguousarray(ref, dtype=float),
-                      np.ascontiguousarray(np.repeat(np.asarray(force, float)[:, None], k, axis=1)), args["P"],
-                      args["C"], args["A"], schedule(m, nsub=1, nsteps=0),
-                      np.ascontiguousarray(np.repeat(np.asarray(noise16, float)[:, None], k, axis=1)), out)
+    args = m.one_lane if k == 1 else dict(lanes([m], repeat=k), sz=m.one_lane["sz"])
+    column = lambda v: np.ascontiguousarray(np.repeat(np.asarray(v, float).reshape(-1, 1), k, axis=1)) if k > 1 \
+        else np.ascontiguousarray(v, dtype=float).reshape(-1, 1)
+    out = np.empty(X.shape)
+    kernel.derivative(np.ascontiguousarray(X, dtype=float), np.ascontiguousarray(ref, dtype=float), column(force),
+                      args["P"], args["C"], args["A"], args["sz"], column(noise16), out)
     return out
 
 
