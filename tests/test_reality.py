@@ -17,7 +17,7 @@ from poledrone.model.names import IDX
 from poledrone.model.plant import PlantParams, dynamics
 from poledrone.model.pole import impulse_velocity_change
 from poledrone.sim.actuators import mixer
-from poledrone.sim.loop import SimulationError, closed_loop_derivative, loop_matrices, substeps_for
+from poledrone.sim.loop import SimulationError, closed_loop_derivative, loop_matrices, slopes, substeps_for
 from poledrone.sim.simulate import prepare, simulate, simulate_batch
 
 ROTORS = {"kind": "rotors", "layout": "x", "arm_length": 0.17, "yaw_moment_coefficient": 0.0244,
@@ -283,6 +283,28 @@ def test_batch_of_reality_runs_equals_single_runs():
         assert_array_equal(single.states, b.states)
         assert_array_equal(single.rotor_thrust, b.rotor_thrust)
     assert not np.array_equal(batch[0].states, batch[1].states)
+
+
+@pytest.mark.parametrize("extra", [
+    {},
+    {"controller": {"kind": "fslqr", "sample_time": 0.002}},
+    {"controller": {"kind": "fslqr", "delay": 0.002}},
+    {"actuators": ROTORS},
+    {"observer": {"poles": [-20, -21, -22, -23]}, "controller": {"kind": "fslqr", "feedback": "observer"}},
+], ids=["continuous", "sampled", "delayed", "rotors", "observer"])
+def test_stability_check_slopes_are_the_closed_loop_derivative(extra):
+    """fastest_mode linearizes through the integrator (zero steps); it must see the same dynamics as
+    closed_loop_derivative, column by column, with noise and wind."""
+    c = short(extra, duration=0.2)
+    m = loop_matrices(c, design(c))
+    rng = np.random.default_rng(5)
+    X = m.x0[:, None] + rng.normal(0, 0.05, (m.x0.size, 6))
+    noise, force = rng.normal(0, 0.01, 16), np.array([0.3, -0.2, 0.1])
+    got = slopes(m, X, noise16=noise, force=force)
+    want = np.column_stack([closed_loop_derivative(m, X[:, k], ref=np.zeros(3), noise16=noise, force=force)
+                            for k in range(X.shape[1])])
+    assert np.all(np.isfinite(want)) and np.abs(want).max() > 0.1
+    assert_array_equal(got, want)
 
 
 def test_unknown_fastest_mode_is_refused_never_integrated_unchecked():

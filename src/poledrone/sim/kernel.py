@@ -72,8 +72,9 @@ Limits = namedtuple("Limits", "pole_lim2 lo hi")
 """pole_lim2 (nb,) m^2 (a^2 + b^2 at which the pole has dropped); lo, hi (16, nb) state bounds."""
 Schedule = namedtuple("Schedule", "nsub nsteps sample_every delay_stages n_ctrl n_obs n_lag actuator")
 """Integers shared by a batch: substeps per dt, logged steps, steps per controller sample (0:
-continuous), latency in RK4 evaluations, controller / observer / rotor-lag state counts,
-actuator kind (layout.ACT_*)."""
+continuous; -1: a sampled controller that never samples, its held command frozen, for
+linearizing what RK4 integrates), latency in RK4 evaluations, controller / observer / rotor-lag
+state counts, actuator kind (layout.ACT_*)."""
 
 
 @numba.njit(**JIT)
@@ -278,7 +279,7 @@ def evaluate(X, ref, force, stage, sample_now, P, ctl: Controller, act: Actuator
     runs first and its command is held from here on (:func:`step_filters` then steps the filters).
     """
     nc, no = sz.n_ctrl, sz.n_obs
-    sampled = sz.sample_every > 0
+    sampled = sz.sample_every != 0
     z = R_V + nc + N_PLANT + 2 * no
     if not sampled or sample_now:
         controller(X, ref, ctl, nc, no, R, b0, b1)
@@ -382,7 +383,7 @@ def check_lanes(X, step, lim: Limits, status, n_valid):
 
 @numba.njit(**JIT)
 def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: Noise, L: Limits, sz: Schedule,
-              states, signals, status, n_valid):
+              states, signals, status, n_valid, slope):
     """RK4 over a batch of lanes.
 
     Parameters
@@ -392,6 +393,7 @@ def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: N
     C, A, D, N, L : named tuples of lane arrays (see their docstrings); sz : :class:`Schedule`
     states : (nb, nsteps + 1, n_tot), signals : (nb, nsteps + 1, N_SIG) — filled up to n_valid[b]
     status, n_valid : (nb,) int — layout status code, logged rows
+    slope : (n_tot, nb) — dX/dt at each lane's last logged row (with ``nsteps = 0``: at X0)
     """
     nt, nb = X0.shape
     X = X0.copy()
@@ -429,7 +431,7 @@ def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: N
                     continue
                 noise_at(g * h, N, R, b, b + 1)
                 sample_now = sz.sample_every > 0 and last % sz.sample_every == 0
-                evaluate(X, ref[2 * g], force, STAGES * g, sample_now, P, C, A, sz, R, lane, buf, S, b, b + 1)
+                evaluate(X, ref[2 * g], force, STAGES * g, sample_now, P, C, A, sz, R, lane, buf, slope, b, b + 1)
                 log_signals(R, src, force, sz.actuator, signals, last, b)
             last = -1
         if step == sz.nsteps or running == 0:

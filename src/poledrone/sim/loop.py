@@ -30,7 +30,7 @@ from ..model.plant import hover, plant_vector
 from . import kernel
 from .actuators import mixer
 from .disturbances import force_schedule, push_table
-from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_ROTORS, N_U, STAGES
+from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_ROTORS, N_SIG, N_U, STAGES
 from .noise import NoiseSchedule, noise_schedule
 
 STABILITY_LIMIT = 2.5  # |lambda| h kept below this (RK4's region reaches 2.6 in every left-half direction)
@@ -254,6 +254,28 @@ def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, n
     return _derivatives(m, np.asarray(X, float)[:, None], ref=ref, noise16=noise16, force=f)[:, 0]
 
 
+def slopes(m: LoopMatrices, X: np.ndarray, *, noise16: np.ndarray, force: np.ndarray) -> np.ndarray:
+    """dX/dt at every column of X (n_tot, k), reference zero, through the integrator itself.
+
+    The kernel's integration of zero steps evaluates its last (here: first) row, so the run
+    path compiles one entry point.  The same instantaneous dynamics as
+    :func:`closed_loop_derivative`: a sampled controller's command frozen at du = 0 (the
+    schedule's sample_every = -1), the command in flight of a delay du = 0.
+    """
+    n, k = X.shape
+    a = lanes([m], repeat=k)
+    a["X0"] = np.ascontiguousarray(X, dtype=float)
+    a["D"] = kernel.Disturbances(force=np.ascontiguousarray(np.repeat(np.asarray(force, float)[None, :, None], k, axis=2)),
+                                 pushes=np.zeros((k, 0, a["D"].pushes.shape[2])))
+    a["N"] = kernel.Noise(values=np.ascontiguousarray(np.repeat(np.asarray(noise16, float)[None, :, None], k, axis=2)),
+                          channels=np.arange(N_STATES, dtype=np.int64), sample_times=np.ones(N_STATES))
+    sz = schedule(m, nsub=1, nsteps=0)._replace(sample_every=-1 if m.sample_every > 0 else 0)
+    out = np.empty((n, k))
+    kernel.integrate(ref=np.zeros((1, 3)), dt=1.0, sz=sz, states=np.empty((k, 1, n)), signals=np.zeros((k, 1, N_SIG)),
+                     status=np.zeros(k, np.int64), n_valid=np.zeros(k, np.int64), slope=out, **a)
+    return out
+
+
 def fastest_mode(m: LoopMatrices) -> float:
     """|lambda|max of the loop RK4 integrates (as :func:`closed_loop_derivative` defines it), linearized
     by central differences at the initial state, reference and noise zero.
@@ -266,7 +288,7 @@ def fastest_mode(m: LoopMatrices) -> float:
     cols = np.repeat(X0[:, None], 2 * n, axis=1)
     cols[np.arange(n), np.arange(n)] += dx       # columns 0..n-1: X0 + dx_k e_k
     cols[np.arange(n), n + np.arange(n)] -= dx   # columns n..2n-1: X0 - dx_k e_k
-    f = _derivatives(m, cols, ref=np.zeros(3), noise16=np.zeros(N_STATES), force=m.force[0])
+    f = slopes(m, cols, noise16=np.zeros(N_STATES), force=m.force[0])
     J = (f[:, :n] - f[:, n:]) / (2 * dx)
     if not np.all(np.isfinite(J)):
         return float("inf")
@@ -288,4 +310,4 @@ def substeps_for(lam_max: float, dt: float) -> int:
 
 
 __all__ = ["LoopMatrices", "MAX_SUBSTEPS", "STABILITY_LIMIT", "SimulationError",
-           "closed_loop_derivative", "fastest_mode", "lanes", "loop_matrices", "schedule", "substeps_for", "zoh"]
+           "closed_loop_derivative", "fastest_mode", "lanes", "loop_matrices", "schedule", "slopes", "substeps_for", "zoh"]

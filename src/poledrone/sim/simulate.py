@@ -108,7 +108,7 @@ def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None) -
     status = np.zeros(nb, np.int64)
     n_valid = np.zeros(nb, np.int64)
     kernel.integrate(ref=ref, dt=dt, sz=schedule(mats[0], nsub=nsub, nsteps=nsteps), states=states,
-                     signals=signals, status=status, n_valid=n_valid, **lanes(mats))
+                     signals=signals, status=status, n_valid=n_valid, slope=np.empty((n_tot, nb)), **lanes(mats))
     wall = (_time.perf_counter() - t0) / nb
     return [
         build_result(r.config, r.design, r.loop, states[b, : n_valid[b]], signals[b, : n_valid[b]], int(status[b]),
