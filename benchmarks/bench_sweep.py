@@ -93,10 +93,11 @@ def run(args, out: Path) -> int:
     data = {"name": "bench_sweep"}
     if args.duration is not None:
         data["simulation"] = {"duration": args.duration}
-    config = config_from_dict(data)
     n = args.points or (1000 if args.monte_carlo else 256)
     if args.monte_carlo:
-        data["design_plant"] = {"mass": 0.5}
+        data["design_plant"] = {"mass": 0.5}  # one design for every point: only the flown plant varies
+    config = config_from_dict(data)
+    if args.monte_carlo:
         gains = f"uniform(0.4, 0.6, {n})"
         grid = (f"plant.mass={gains}",)
         target = TARGET_MONTE_CARLO
@@ -133,6 +134,10 @@ def run(args, out: Path) -> int:
 
     # ------------------------------------------------------------------ python-control reference
     plan = plan_sweep(config, grid=grid, zip_=True, seed=0)
+    if args.monte_carlo:  # the case's premise: every point flies the one design
+        designed_on = {p.config.model_plant.mass for p in plan.points[:args.reference_runs + 1]}
+        if designed_on != {0.5}:
+            raise SystemExit(f"Monte Carlo points are designed on masses {designed_on}, expected the pinned 0.5 kg")
     rows = {r["id"]: r for r in outcome.rows}
     T = np.arange(sim.n_steps + 1) * sim.dt
     z16 = np.zeros(16)
