@@ -101,9 +101,9 @@ def pbh_margins(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n = A.shape[0]
     scale = max(np.linalg.norm(np.hstack([A, B]), 2), np.finfo(float).tiny)
     lams = np.linalg.eigvals(A)
-    margins = np.array([
-        np.linalg.svd(np.hstack([lam * np.eye(n) - A, B]), compute_uv=False)[-1] / scale for lam in lams
-    ])
+    # every [lambda I - A, B] stacked: one call of LAPACK's SVD loop instead of one per eigenvalue
+    pencils = np.concatenate([lams[:, None, None] * np.eye(n) - A, np.broadcast_to(B, (lams.size, *B.shape))], axis=2)
+    margins = np.linalg.svd(pencils, compute_uv=False)[:, -1] / scale
     return lams, margins
 
 
