@@ -51,6 +51,10 @@ JIT = dict(cache=True, error_model="numpy")
 # and exit with atomic operations, which cost more than a block's arithmetic for a single run.
 BLOCK = dict(JIT, _nrt=False)
 LEAF = dict(BLOCK, inline="always")  # blocks inside an evaluation: inlined, compiled once as part of it
+# Lane loops run over unsigned indices, ``range(U(b0), U(b1))``: a signed index may be negative
+# (numpy's wraparound), which keeps the compiler from vectorizing the loop; an unsigned one gives
+# contiguous SIMD loads and stores across the lanes.
+U = numba.uint64
 plant_rhs = numba.njit(**BLOCK)(rhs_coupled)    # the model's plain scalar code (allocates nothing), compiled here
 _impulse_jump = numba.njit(**JIT)(impulse_jump)
 
@@ -94,13 +98,13 @@ def lane_scratch():
 def noise_at(t, nz: Noise, R, b0, b1):
     """Held measurement noise on all 16 states at time t (s) into R[R_NOISE:], lanes b0..b1-1."""
     for i in range(N_PLANT):
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             R[R_NOISE + i, b] = 0.0
     last = nz.values.shape[0] - 1
     for k in range(nz.channels.shape[0]):
         j = min(int(t / nz.sample_times[k] + 1e-9), last)
         row = R_NOISE + nz.channels[k]
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             R[row, b] = nz.values[j, k, b]
 
 
@@ -108,37 +112,37 @@ def noise_at(t, nz: Noise, R, b0, b1):
 def sense(X, R, b0, b1):
     """Measured plant state y = x + noise (R[R_Y:])."""
     for i in range(N_PLANT):
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             R[R_Y + i, b] = X[i, b] + R[R_NOISE + i, b]
 
 
 # --------------------------------------------------------------------------- controller
 @numba.njit(**LEAF)
-def controller_input(X, ref, fb, nc, no, R, b0, b1):
+def controller_input(X, ref, ref_row, fb, nc, no, R, b0, b1):
     """v = [c; e; xh; y_obs] (R[R_V:]): e is the true state (or, where fb, the measured drone
     states and the estimated pole states) minus the position reference; y_obs the observer's
     measured inputs."""
     e = R_V + nc
     for i in range(nc):
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             R[R_V + i, b] = X[N_PLANT + i, b]
     for i in range(N_PLANT):
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             R[e + i, b] = X[i, b]
     if no:
         for i in range(P_A):
-            for b in range(b0, b1):
+            for b in range(U(b0), U(b1)):
                 R[e + i, b] = R[R_Y + i, b] if fb[b] else X[i, b]
         for k in range(N_OBS):
-            for b in range(b0, b1):
+            for b in range(U(b0), U(b1)):
                 R[e + P_A + k, b] = X[N_PLANT + nc + k, b] if fb[b] else X[P_A + k, b]
     for k in range(3):
-        r, row = ref[k], e + REF_ROWS[k]
-        for b in range(b0, b1):
+        r, row = ref[ref_row, k], e + REF_ROWS[k]
+        for b in range(U(b0), U(b1)):
             R[row, b] -= r
     at = e + N_PLANT
     for k in range(no):
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             R[at + k, b] = X[N_PLANT + nc + k, b]
             R[at + no + k, b] = R[R_Y + OBS_INPUTS[k], b]
 
@@ -156,8 +160,8 @@ def linear_map(ctl: Controller, R, z, nz, b0, b1):
     cols, vals, start = ctl.cols, ctl.vals, ctl.row_start
     shared = vals.shape[1] == 1
     if b1 - b0 < FEW_LANES:
-        for b in range(b0, b1):
-            col = 0 if shared else b
+        for b in range(U(b0), U(b1)):
+            col = U(0) if shared else b
             for i in range(nz):
                 acc = 0.0
                 for k in range(start[i], start[i + 1]):
@@ -166,33 +170,38 @@ def linear_map(ctl: Controller, R, z, nz, b0, b1):
         return
     for i in range(nz):
         r = z + i
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             R[r, b] = 0.0
         k, end = start[i], start[i + 1]
         while k + 4 <= end:
             c0, c1, c2, c3 = R_V + cols[k], R_V + cols[k + 1], R_V + cols[k + 2], R_V + cols[k + 3]
             if shared:
                 g0, g1, g2, g3 = vals[k, 0], vals[k + 1, 0], vals[k + 2, 0], vals[k + 3, 0]
-                for b in range(b0, b1):
+                for b in range(U(b0), U(b1)):
                     R[r, b] = R[r, b] + g0 * R[c0, b] + g1 * R[c1, b] + g2 * R[c2, b] + g3 * R[c3, b]
             else:
-                for b in range(b0, b1):
+                for b in range(U(b0), U(b1)):
                     R[r, b] = (R[r, b] + vals[k, b] * R[c0, b] + vals[k + 1, b] * R[c1, b]
                                + vals[k + 2, b] * R[c2, b] + vals[k + 3, b] * R[c3, b])
             k += 4
         while k < end:
             c = R_V + cols[k]
-            for b in range(b0, b1):
-                R[r, b] = R[r, b] + vals[k, 0 if shared else b] * R[c, b]
+            if shared:
+                g = vals[k, 0]
+                for b in range(U(b0), U(b1)):
+                    R[r, b] = R[r, b] + g * R[c, b]
+            else:
+                for b in range(U(b0), U(b1)):
+                    R[r, b] = R[r, b] + vals[k, b] * R[c, b]
             k += 1
 
 
 @numba.njit(**LEAF)
-def controller(X, ref, ctl: Controller, nc, no, R, b0, b1):
+def controller(X, ref, ref_row, ctl: Controller, nc, no, R, b0, b1):
     """The controller's map at state X: v, then z = G v; returns z's first row in R."""
     z = R_V + nc + N_PLANT + 2 * no
     sense(X, R, b0, b1)
-    controller_input(X, ref, ctl.observer_feedback, nc, no, R, b0, b1)
+    controller_input(X, ref, ref_row, ctl.observer_feedback, nc, no, R, b0, b1)
     linear_map(ctl, R, z, nc + N_U + no, b0, b1)
     return z
 
@@ -202,10 +211,10 @@ def step_filters(X, z, nc, no, R, b0, b1):
     """At a sample instant, after :func:`evaluate` sampled: the filter and observer states step to
     their next sample (from R[z:], into X)."""
     for i in range(nc):
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             X[N_PLANT + i, b] = R[z + i, b]
     for k in range(no):
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             X[N_PLANT + nc + k, b] = R[z + nc + N_U + k, b]
 
 
@@ -216,7 +225,7 @@ def delay(R, buf, stage, n, b0, b1):
     n > 0; then store this evaluation's command R[R_CMD:]."""
     slot = stage % n
     for r in range(N_U):
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             R[R_DELAYED + r, b] = buf[slot, r, b] if stage >= n else 0.0
             buf[slot, r, b] = R[R_CMD + r, b]
 
@@ -228,7 +237,7 @@ def rotors(X, ustar, act: Actuators, n_lag, src, R, out, b0, b1):
     mixer inverse, saturation to [f_min, f_max], first-order lag (its derivative in out), mixer."""
     lag_at = X.shape[0] - n_lag
     for i in range(N_ROTORS):
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             acc = 0.0
             for r in range(N_U):
                 acc += act.unmix[i, r, b] * (ustar[r, b] + R[src + r, b])
@@ -240,7 +249,7 @@ def rotors(X, ustar, act: Actuators, n_lag, src, R, out, b0, b1):
             else:
                 R[R_F + i, b] = sat
     for r in range(N_U):
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             acc = 0.0
             for i in range(N_ROTORS):
                 acc += act.mix[r, i, b] * R[R_F + i, b]
@@ -249,11 +258,11 @@ def rotors(X, ustar, act: Actuators, n_lag, src, R, out, b0, b1):
 
 # --------------------------------------------------------------------------- plant
 @numba.njit(**LEAF)
-def plant(X, R, P, force, out, lane, b0, b1):
+def plant(X, R, P, force, force_row, out, lane, b0, b1):
     """dx/dt of the nonlinear model for the input R[R_U:] (the model's scalar code, one lane after
     another through the one-lane scratch ``lane``)."""
     xb, ub, pb, fb, ob = lane
-    for b in range(b0, b1):
+    for b in range(U(b0), U(b1)):
         for i in range(N_PLANT):
             xb[i] = X[i, b]
         for r in range(N_U):
@@ -261,7 +270,7 @@ def plant(X, R, P, force, out, lane, b0, b1):
         for j in range(pb.shape[0]):
             pb[j] = P[j, b]
         for k in range(N_FORCE):
-            fb[k] = force[k, b]
+            fb[k] = force[force_row, k, b]
         plant_rhs(xb, ub, pb, fb, ob)
         for i in range(N_PLANT):
             out[i, b] = ob[i]
@@ -269,8 +278,8 @@ def plant(X, R, P, force, out, lane, b0, b1):
 
 # --------------------------------------------------------------------------- one evaluation
 @numba.njit(**BLOCK)
-def evaluate(X, ref, force, stage, sample_now, P, ctl: Controller, act: Actuators, sz: Schedule, R, lane, buf, out,
-             b0, b1):
+def evaluate(X, ref, ref_row, force, force_row, stage, sample_now, P, ctl: Controller, act: Actuators, sz: Schedule, R,
+             lane, buf, out, b0, b1):
     """dX/dt (n_tot, nb) of the closed loop at RK4 evaluation ``stage``, lanes b0..b1-1; returns the
     first row of the controller's output z in R.
 
@@ -282,10 +291,10 @@ def evaluate(X, ref, force, stage, sample_now, P, ctl: Controller, act: Actuator
     sampled = sz.sample_every != 0
     z = R_V + nc + N_PLANT + 2 * no
     if not sampled or sample_now:
-        controller(X, ref, ctl, nc, no, R, b0, b1)
+        controller(X, ref, ref_row, ctl, nc, no, R, b0, b1)
     hold = R_HELD if sampled else z + nc  # the command: the held one, or du = z[n_c:n_c + 4] now
     for r in range(N_U):
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             if sampled and sample_now:
                 R[R_HELD + r, b] = R[z + nc + r, b]
             R[R_CMD + r, b] = R[hold + r, b]
@@ -295,22 +304,22 @@ def evaluate(X, ref, force, stage, sample_now, P, ctl: Controller, act: Actuator
         src = R_DELAYED
     if sz.actuator == ACT_IDEAL:  # actuators
         for r in range(N_U):
-            for b in range(b0, b1):
+            for b in range(U(b0), U(b1)):
                 R[R_U + r, b] = ctl.ustar[r, b] + R[src + r, b]
     else:
         rotors(X, ctl.ustar, act, sz.n_lag, src, R, out, b0, b1)
-    plant(X, R, P, force, out, lane, b0, b1)
+    plant(X, R, P, force, force_row, out, lane, b0, b1)
     for i in range(nc):
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             out[N_PLANT + i, b] = 0.0 if sampled else R[z + i, b]
     for k in range(no):
-        for b in range(b0, b1):
+        for b in range(U(b0), U(b1)):
             out[N_PLANT + nc + k, b] = 0.0 if sampled else R[z + nc + N_U + k, b]
     return z
 
 
 @numba.njit(**BLOCK)
-def log_signals(R, src, force, actuator, signals, row, b):
+def log_signals(R, src, force, force_row, actuator, signals, row, b):
     """The applied signals of lane b into signals[b, row] (layout.SIG_*); src: R's row of the
     command that reached the actuators."""
     for r in range(N_U):
@@ -322,20 +331,22 @@ def log_signals(R, src, force, actuator, signals, row, b):
             signals[b, row, SIG_ROTOR + i] = R[R_F + i, b]
             signals[b, row, SIG_ROTOR_CMD + i] = R[R_F_CMD + i, b]
     for k in range(N_FORCE):
-        signals[b, row, SIG_FORCE + k] = force[k, b]
+        signals[b, row, SIG_FORCE + k] = force[force_row, k, b]
 
 
 @numba.njit(**JIT)
 def derivative(X, ref, force, P, ctl: Controller, act: Actuators, sz: Schedule, noise, out):
-    """dX/dt of every lane of X (n_tot, nb) at stage 0, for Python callers: noise (16, nb) given,
-    the held command zero, a fresh latency buffer (du = 0 in flight)."""
+    """dX/dt of every lane of X (n_tot, nb) at stage 0, for Python callers: ref (1, 3) m, force
+    (1, 3, nb) N and noise (16, nb) given, the held command zero, a fresh latency buffer (du = 0 in
+    flight)."""
     nb = X.shape[1]
     R = registers(sz.n_ctrl, sz.n_obs, nb)
     for i in range(N_PLANT):
         for b in range(nb):
             R[R_NOISE + i, b] = noise[i, b]
     buf = np.zeros((max(sz.delay_stages, 1), N_U, nb))
-    evaluate(X, ref, force, np.int64(0), np.bool_(False), P, ctl, act, sz, R, lane_scratch(), buf, out, np.int64(0), nb)
+    first = np.int64(0)
+    evaluate(X, ref, first, force, first, first, np.bool_(False), P, ctl, act, sz, R, lane_scratch(), buf, out, first, nb)
 
 
 # --------------------------------------------------------------------------- disturbances
@@ -425,18 +436,18 @@ def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: N
         if last >= 0:
             # the signals of each lane's last logged row: one more evaluation, nothing integrated
             g = last * nsub
-            force = D.force[min(last, rows - 1)]
+            frow = min(last, rows - 1)
             for b in range(nb):
                 if status[b] == RUNNING or status[b] == DIVERGED or n_valid[b] != last + 1:
                     continue
                 noise_at(g * h, N, R, b, b + 1)
                 sample_now = sz.sample_every > 0 and last % sz.sample_every == 0
-                evaluate(X, ref[2 * g], force, STAGES * g, sample_now, P, C, A, sz, R, lane, buf, slope, b, b + 1)
-                log_signals(R, src, force, sz.actuator, signals, last, b)
+                evaluate(X, ref, 2 * g, D.force, frow, STAGES * g, sample_now, P, C, A, sz, R, lane, buf, slope, b, b + 1)
+                log_signals(R, src, D.force, frow, sz.actuator, signals, last, b)
             last = -1
         if step == sz.nsteps or running == 0:
             break
-        force = D.force[min(step, rows - 1)]
+        frow = min(step, rows - 1)  # the disturbance force held over this step
         sample_step = sz.sample_every > 0 and step % sz.sample_every == 0
         for sub in range(nsub):
             g = step * nsub + sub
@@ -449,8 +460,8 @@ def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: N
                         S[i, b] = X[i, b] if s == 0 else X[i, b] + a * K[i, b]
                 # a sample instant is the first evaluation of its step: at X, noise and reference of the instant
                 sample_now = sample_step and sub == 0 and s == 0
-                z = evaluate(S, ref[2 * g + (s + 1) // 2], force, STAGES * g + s, sample_now, P, C, A, sz, R, lane, buf,
-                             K, first, nb)
+                z = evaluate(S, ref, 2 * g + (s + 1) // 2, D.force, frow, STAGES * g + s, sample_now, P, C, A, sz, R, lane,
+                             buf, K, first, nb)
                 if sample_now:  # the filters' next sample; the plant's slopes do not read them
                     step_filters(X, z, nc, no, R, first, nb)
                 w = 1.0 if s == 0 or s == 3 else 2.0
@@ -460,7 +471,7 @@ def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: N
                 if s == 0 and sub == 0:
                     for b in range(nb):
                         if status[b] == RUNNING:
-                            log_signals(R, src, force, sz.actuator, signals, step, b)
+                            log_signals(R, src, D.force, frow, sz.actuator, signals, step, b)
             for i in range(nt):
                 for b in range(nb):
                     X[i, b] += h / 6.0 * Ksum[i, b]

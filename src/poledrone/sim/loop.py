@@ -230,8 +230,8 @@ def _derivatives(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, noise16: np
     column = lambda v: np.ascontiguousarray(np.repeat(np.asarray(v, float).reshape(-1, 1), k, axis=1)) if k > 1 \
         else np.ascontiguousarray(v, dtype=float).reshape(-1, 1)
     out = np.empty(X.shape)
-    kernel.derivative(np.ascontiguousarray(X, dtype=float), np.ascontiguousarray(ref, dtype=float), column(force),
-                      args["P"], args["C"], args["A"], args["sz"], column(noise16), out)
+    kernel.derivative(np.ascontiguousarray(X, dtype=float), np.ascontiguousarray(ref, dtype=float).reshape(1, 3),
+                      column(force).reshape(1, 3, k), args["P"], args["C"], args["A"], args["sz"], column(noise16), out)
     return out
 
 
