@@ -152,6 +152,38 @@ def test_batched_members_keep_their_own_bounds():
     assert [r.status for r in batch] == ["completed", "out_of_bounds"]
 
 
+ROTORS = {"kind": "rotors", "layout": "x", "arm_length": 0.17, "yaw_moment_coefficient": 0.0244,
+          "min_rotor_thrust": 0.0, "max_rotor_thrust": 12.5}
+LOGGED = ("time", "states", "inputs", "du", "measurements", "filter_states", "command", "delayed_command",
+          "rotor_thrust", "rotor_command", "disturbance_force")
+
+
+def _lane(*, tau=0.005, z_max=5.0, push=(0.0, 0.0), limit=60.0):
+    return short({"actuators": {**ROTORS, "time_constant": tau},
+                  "controller": {"kind": "fslqr", "sample_time": 0.002, "delay": 0.005},
+                  "noise": {"seed": 3, "signals": {"x": {"psd": 1e-5, "sample_time": 0.004},
+                                                   "roll": {"psd": 1e-6, "sample_time": 0.003}}},
+                  "disturbances": {"pushes": [{"time": push[0], "target": "drone", "impulse": [push[1], 0.0, 0.0]}]},
+                  "simulation": {"bounds": {"z": [-1.0, z_max]}, "pole_limit_deg": limit}}, duration=1.0)
+
+
+@pytest.mark.parametrize("substeps", [None, 1])
+def test_a_batch_whose_lanes_stop_at_different_steps_equals_its_single_runs(substeps):
+    """Eight lanes (the SIMD path) that complete, drop the pole, leave their bounds or diverge at
+    different steps, with a sampled and delayed controller, rotors, pushes and noise: every logged
+    array, the last rows included, equals the lane flown alone, bit for bit."""
+    lanes = [_lane(), _lane(tau=0.0002), _lane(z_max=0.3), _lane(push=(0.0, 0.6), limit=8.0), _lane(limit=0.5),
+             _lane(tau=0.0003, z_max=0.2), _lane(push=(0.25, 0.5), limit=8.0), _lane(push=(0.999, 0.3))]
+    items = [(c, design(c)) for c in lanes]
+    batch = simulate_batch(items, substeps=substeps)
+    assert len({r.status for r in batch}) >= 3 and len({r.time.size for r in batch}) >= 5  # stops at 5+ steps
+    for got, item in zip(batch, items):
+        alone = simulate_batch([item], substeps=substeps or batch[0].substeps)[0]
+        assert (got.status, got.end_time, got.message) == (alone.status, alone.end_time, alone.message)
+        for name in LOGGED:
+            assert_array_equal(getattr(got, name), getattr(alone, name), err_msg=name)
+
+
 def test_noise_is_held_over_each_rk4_step(monkeypatch):
     """The step from t_k to t_k+1 sees only sample k: changing sample j leaves the trace up to t_j unchanged."""
     import poledrone.sim.loop as loop

@@ -7,21 +7,24 @@
 Every function here is compiled by numba (``cache=True``, ``error_model="numpy"``: a blown-up
 state gives inf/nan and then the status ``DIVERGED``, never an exception).
 
-Lanes.  A batch of runs integrates side by side: every per-run array has the run (the *lane*)
-as its **last** axis (structure of arrays), and every block loops over the lanes innermost,
-so the compiler turns the arithmetic of a block into SIMD instructions across runs.  A lane
-does exactly the same floating-point operations in a batch as alone (no reassociation, no
-contraction), so a batched run equals the single run bit for bit.  A lane that has stopped
-(dropped pole, divergence, bounds) is no longer logged; the batch ends when every lane has.
+Lanes.  A batch of runs integrates side by side: every per-run array the evaluation reads has
+the run (the *lane*) as its **last** axis (structure of arrays; the push table and the logged
+``states`` and ``signals`` have it first), and every block loops over the lanes innermost, so
+the compiler turns the arithmetic of a block into SIMD instructions across runs.  A lane does
+the same floating-point operations in a batch as alone (no reassociation, no contraction; the
+batch's shared sparsity pattern only adds ``0 * v`` terms, exact for finite v), so a batched run
+equals the single run bit for bit.  A lane that has stopped (dropped pole, divergence, bounds)
+is no longer logged; the batch ends when every lane has.
 
-The controller and the observer are one sparse linear map (:class:`Controller`): the nonzero
-entries, shared by the batch, of ``[dc; du; dxh] = G [c; e; xh; y_obs]``, summed row by row
-in column order.  The signals of an evaluation live in one register array ``R`` (rows
+The controller and the observer are one sparse linear map (:class:`Controller`): the union of
+the batch's nonzero entries of ``[dc; du; dxh] = G [c; e; xh; y_obs]`` (values per lane, or
+once for a batch that flies one design), summed row by row in column order.  The signals of an evaluation live in one register array ``R`` (rows
 ``layout.R_*``, one column per lane), so a block takes a handful of arrays and the inner
 loops create no array objects (numba reference-counts every one with an atomic operation).
 
-Timing.  Each logged step of ``dt`` is ``nsub`` RK4 substeps.  Measurement noise and the
-disturbance force are held over a step.  With a sample time the controller runs at step
+Timing.  Each logged step of ``dt`` is ``nsub`` RK4 substeps.  The disturbance force is held
+over a step; the measurement noise over each substep (the sample due at the substep's start,
+so a noise sample time that is a whole number of steps changes it only at step boundaries).  With a sample time the controller runs at step
 boundaries every ``sample_every`` steps (exact discrete filters, :mod:`poledrone.sim.loop`),
 inside the first RK4 evaluation of the step (which sees the state of the instant), and its
 command is held.  The latency buffer stores the command of every RK4 evaluation
@@ -404,7 +407,8 @@ def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: N
     C, A, D, N, L : named tuples of lane arrays (see their docstrings); sz : :class:`Schedule`
     states : (nb, nsteps + 1, n_tot), signals : (nb, nsteps + 1, N_SIG) — filled up to n_valid[b]
     status, n_valid : (nb,) int — layout status code, logged rows
-    slope : (n_tot, nb) — dX/dt at each lane's last logged row (with ``nsteps = 0``: at X0)
+    slope : (n_tot, nb) — dX/dt at the last logged row of each lane that did not diverge (with
+        ``nsteps = 0``: at X0); a diverged lane's column is left as it was
     """
     nt, nb = X0.shape
     X = X0.copy()

@@ -104,6 +104,24 @@ def blas_threads(n: int):
             getattr(lib, name % "set")(count)
 
 
+def keep_freed_memory() -> bool:
+    """Let glibc's malloc keep large freed blocks for reuse in this process (best effort; Linux).
+
+    A batch's traces (about 6 MB per 15-s run) are allocated and freed once per batch; above
+    glibc's mmap threshold (at most 32 MB) every allocation maps fresh pages, which the kernel
+    zeroes on first touch: 15 % of a worker's integration time.  Raising the mmap and trim
+    thresholds makes the next batch reuse the freed memory; the peak stays that of one batch.
+    Returns whether both settings were accepted.
+    """
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # not glibc: nothing to tune
+        return False
+    M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+    return bool(mallopt(M_MMAP_THRESHOLD, 1 << 30)) and bool(mallopt(M_TRIM_THRESHOLD, 1 << 30))
+
+
 _in_batch = False  # a pool worker inside run_batch (see _on_sigterm)
 
 
@@ -120,7 +138,7 @@ def _on_sigterm(signum, frame) -> None:
 
 def init_worker(parent: int | None = None) -> None:
     """Pool initializer: leave Ctrl-C to the parent, clean exit on SIGTERM, die with ``parent``
-    (the sweep's pid), one BLAS thread, then warm up."""
+    (the sweep's pid), one BLAS thread, freed traces kept for the next batch, then warm up."""
     from .signals import die_with_parent
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and terminates us
@@ -128,6 +146,7 @@ def init_worker(parent: int | None = None) -> None:
     if parent is not None:
         die_with_parent(parent)  # a sweep killed by SIGTERM or SIGKILL leaves no idle worker behind
     blas_threads(1).__enter__()  # a pool worker keeps it for life
+    keep_freed_memory()
     warm()
 
 
