@@ -33,10 +33,13 @@ def force_schedule(dist: DisturbanceConfig, *, n_steps: int, dt: float, rng: np.
     phi = math.exp(-dt / dist.gusts.time_constant)
     draws = rng.standard_normal((n_steps + 1, N_FORCE))
     gust = np.empty((n_steps + 1, N_FORCE))
-    gust[0] = std * draws[0]
     scale = std * math.sqrt(1.0 - phi * phi)
-    for k in range(n_steps):
-        gust[k + 1] = phi * gust[k] + scale * draws[k + 1]
+    for axis in range(N_FORCE):  # the recursion in plain floats (the same double arithmetic, 10x faster)
+        w, s = draws[:, axis].tolist(), float(scale[axis])
+        g = [float(std[axis]) * w[0]]
+        for k in range(n_steps):
+            g.append(phi * g[k] + s * w[k + 1])
+        gust[:, axis] = g
     return wind + gust
 
 

@@ -30,7 +30,7 @@ from ..model.plant import hover, plant_vector
 from . import kernel
 from .actuators import mixer
 from .disturbances import force_schedule, push_table
-from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_ROTORS, N_SIG, N_U, STAGES
+from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_PUSH_COLS, N_ROTORS, N_SIG, N_U, STAGES
 from .noise import NoiseSchedule, noise_schedule
 
 STABILITY_LIMIT = 2.5  # |lambda| h kept below this (RK4's region reaches 2.6 in every left-half direction)
@@ -189,20 +189,8 @@ def _linear(mats: list[LoopMatrices]) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return rows.astype(np.int64), cols.astype(np.int64), np.ascontiguousarray(vals), start
 
 
-def lanes(mats: list[LoopMatrices], *, repeat: int = 1) -> dict:
-    """The kernel's arguments for a batch: every array with the run (lane) as its last axis.
-
-    ``repeat`` copies a single loop into that many lanes (``mats`` of length one).
-    """
-    if repeat > 1:
-        (m,) = mats
-        one = lanes([m])
-        tile = lambda a: np.ascontiguousarray(np.repeat(a, repeat, axis=-1))
-        rep = lambda t: type(t)(*(tile(a) for a in t))  # every field has a lane axis
-        ctl = one["C"]._replace(ustar=tile(one["C"].ustar), observer_feedback=tile(one["C"].observer_feedback))
-        return dict(X0=tile(one["X0"]), P=tile(one["P"]), C=ctl, A=rep(one["A"]),
-                    D=kernel.Disturbances(force=tile(one["D"].force), pushes=np.repeat(one["D"].pushes, repeat, 0)),
-                    N=one["N"]._replace(values=tile(one["N"].values)), L=rep(one["L"]))
+def lanes(mats: list[LoopMatrices]) -> dict:
+    """The kernel's arguments for a batch: every array with the run (lane) as its last axis."""
     last = lambda name, dtype=float: np.ascontiguousarray(np.stack([getattr(m, name) for m in mats], axis=-1),
                                                           dtype=dtype)
     m0 = mats[0]
@@ -222,17 +210,15 @@ def lanes(mats: list[LoopMatrices], *, repeat: int = 1) -> dict:
     )
 
 
-def _derivatives(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, noise16: np.ndarray,
-                 force: np.ndarray) -> np.ndarray:
-    """dX/dt at every column of X (n_tot, k): one compiled call, the loop copied into k lanes."""
-    k = X.shape[1]
-    args = m.one_lane if k == 1 else dict(lanes([m], repeat=k), sz=m.one_lane["sz"])
-    column = lambda v: np.ascontiguousarray(np.repeat(np.asarray(v, float).reshape(-1, 1), k, axis=1)) if k > 1 \
-        else np.ascontiguousarray(v, dtype=float).reshape(-1, 1)
-    out = np.empty(X.shape)
-    kernel.derivative(np.ascontiguousarray(X, dtype=float), np.ascontiguousarray(ref, dtype=float).reshape(1, 3),
-                      column(force).reshape(1, 3, k), args["P"], args["C"], args["A"], args["sz"], column(noise16), out)
-    return out
+def _tiled(m: LoopMatrices, k: int) -> dict:
+    """The loop copied into k lanes: plant, controller, actuators and limits (what an evaluation
+    at a given state reads; the caller supplies the states, noise and force)."""
+    one = m.one_lane
+    tile = lambda a: np.ascontiguousarray(np.repeat(a, k, axis=-1))
+    # the controller's values stay one column: every lane flies the same design
+    C = one["C"]._replace(ustar=tile(one["C"].ustar), observer_feedback=tile(one["C"].observer_feedback))
+    return dict(P=tile(one["P"]), C=C, A=kernel.Actuators(*(tile(a) for a in one["A"])),
+                L=kernel.Limits(*(tile(a) for a in one["L"])))
 
 
 def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, noise16: np.ndarray,
@@ -251,7 +237,12 @@ def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, n
     force : (3,) — disturbance force, N (default: the loop's force at t = 0)
     """
     f = m.force[0] if force is None else force
-    return _derivatives(m, np.asarray(X, float)[:, None], ref=ref, noise16=noise16, force=f)[:, 0]
+    a = m.one_lane
+    out = np.empty((X.size, 1))
+    kernel.derivative(np.ascontiguousarray(X, dtype=float).reshape(-1, 1), np.ascontiguousarray(ref, dtype=float).reshape(1, 3),
+                      np.ascontiguousarray(f, dtype=float).reshape(1, 3, 1), a["P"], a["C"], a["A"], a["sz"],
+                      np.ascontiguousarray(noise16, dtype=float).reshape(-1, 1), out)
+    return out[:, 0]
 
 
 def slopes(m: LoopMatrices, X: np.ndarray, *, noise16: np.ndarray, force: np.ndarray) -> np.ndarray:
@@ -263,10 +254,10 @@ def slopes(m: LoopMatrices, X: np.ndarray, *, noise16: np.ndarray, force: np.nda
     schedule's sample_every = -1), the command in flight of a delay du = 0.
     """
     n, k = X.shape
-    a = lanes([m], repeat=k)
+    a = _tiled(m, k)
     a["X0"] = np.ascontiguousarray(X, dtype=float)
     a["D"] = kernel.Disturbances(force=np.ascontiguousarray(np.repeat(np.asarray(force, float)[None, :, None], k, axis=2)),
-                                 pushes=np.zeros((k, 0, a["D"].pushes.shape[2])))
+                                 pushes=np.zeros((k, 0, N_PUSH_COLS)))
     a["N"] = kernel.Noise(values=np.ascontiguousarray(np.repeat(np.asarray(noise16, float)[None, :, None], k, axis=2)),
                           channels=np.arange(N_STATES, dtype=np.int64), sample_times=np.ones(N_STATES))
     sz = schedule(m, nsub=1, nsteps=0)._replace(sample_every=-1 if m.sample_every > 0 else 0)
