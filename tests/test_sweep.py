@@ -699,3 +699,26 @@ def test_default_output_folder_is_results_sweeps_name(tmp_path, monkeypatch):
     assert r.exit_code == 0, r.output
     assert (tmp_path / "results" / "sweeps" / "circle" / "metrics.csv").exists()
     assert os.path.exists(tmp_path / "results" / "sweeps" / "circle" / "sweep.yaml")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+@pytest.mark.parametrize("keep", [True, False])
+def test_a_worker_keeps_freed_trace_memory_for_the_next_batch(keep):
+    """In a fresh process (a worker's settings are its own): with the thresholds raised, a second
+    48-MB block (a batch's states) reuses the freed first one, so touching it takes (almost) no
+    page faults; without them it is mapped afresh and faults like the first."""
+    code = f"""
+import resource, numpy as np
+from poledrone.sweep.batch import keep_freed_memory
+if {keep}:
+    assert keep_freed_memory()
+faults = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+f0 = faults(); a = np.ones(6_000_000); first = faults() - f0; del a
+f0 = faults(); b = np.ones(6_000_000); second = faults() - f0
+print(first, second)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    first, second = map(int, out.stdout.split())
+    assert first >= 20  # 48 MB: at least 24 huge pages (or 11 719 small ones)
+    assert (second < first / 4) if keep else (second > first / 2)
