@@ -2,7 +2,9 @@
 
 Every function here is compiled by numba (``cache=True``, ``error_model="numpy"``).  A lane that
 has stopped (dropped pole, divergence, bounds) is no longer logged; the batch ends when every
-lane has, and each lane's last logged row gets its signals from one more evaluation.
+lane has.  The signals of a logged row come from the first RK4 evaluation of the step that starts
+there, which a lane that stopped at that row still sees at its own state: after the last step
+(or when no lane runs any more) the integrator makes that one evaluation and integrates nothing.
 
 Timing.  Each logged step of ``dt`` is ``nsub`` RK4 substeps.  The disturbance force is held
 over a step; the measurement noise over each substep (the sample due at the substep's start,
@@ -126,27 +128,12 @@ def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: N
         for i in range(nt):
             states[b, 0, i] = X[i, b]
     running = nb
-    last = first - 1  # >= 0: a logged row whose signals the final evaluation gives (lanes ending there)
     for step in range(sz.nsteps + 1):
-        if step == sz.nsteps or running == 0:  # the end: the last row of every lane still running
+        final = step == sz.nsteps or running == 0  # nothing more to integrate: evaluate row `step` only
+        if final:
             for b in range(nb):
                 if status[b] == RUNNING:
                     status[b], n_valid[b] = COMPLETED, step + 1
-            last = step
-        if last >= 0:
-            # the signals of each lane's last logged row: one more evaluation, nothing integrated
-            g = last * nsub
-            frow = min(last, rows - 1)
-            for b in range(nb):
-                if status[b] == RUNNING or status[b] == DIVERGED or n_valid[b] != last + 1:
-                    continue
-                noise_at(g * h, N, R, b, b + 1)
-                sample_now = sz.sample_every > 0 and last % sz.sample_every == 0
-                evaluate(X, ref, 2 * g, D.force, frow, STAGES * g, sample_now, P, C, A, sz, R, lane, buf, slope, b, b + 1)
-                log_signals(R, src, D.force, frow, sz.actuator, signals, last, b)
-            last = -1
-        if step == sz.nsteps or running == 0:
-            break
         frow = min(step, rows - 1)  # the disturbance force held over this step
         sample_step = sz.sample_every > 0 and step % sz.sample_every == 0
         for sub in range(nsub):
@@ -164,17 +151,27 @@ def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: N
                              buf, K, first, nb)
                 if sample_now:  # the filters' next sample; the plant's slopes do not read them
                     step_filters(X, z, nc, no, R, first, nb)
+                if s == 0 and sub == 0:  # the signals of row `step`: of every running lane, and the last
+                    for b in range(nb):  # row of a lane that ended here (it is still at that row's state)
+                        ended = status[b] != RUNNING and status[b] != DIVERGED and n_valid[b] == step + 1
+                        if status[b] == RUNNING or ended:
+                            log_signals(R, src, D.force, frow, sz.actuator, signals, step, b)
+                        if ended:
+                            for i in range(nt):
+                                slope[i, b] = K[i, b]
+                    if final:
+                        break
                 w = 1.0 if s == 0 or s == 3 else 2.0
                 for i in range(nt):
                     for b in range(nb):
                         Ksum[i, b] = K[i, b] if s == 0 else Ksum[i, b] + w * K[i, b]
-                if s == 0 and sub == 0:
-                    for b in range(nb):
-                        if status[b] == RUNNING:
-                            log_signals(R, src, D.force, frow, sz.actuator, signals, step, b)
+            if final:
+                break
             for i in range(nt):
                 for b in range(nb):
                     X[i, b] += h / 6.0 * Ksum[i, b]
+        if final:
+            break
         for b in range(nb):
             if status[b] == RUNNING:
                 apply_pushes(X, step + 1, D.pushes, P, b, lane, jump)
@@ -183,5 +180,3 @@ def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: N
             if status[b] == RUNNING or (status[b] != DIVERGED and n_valid[b] == step + 2):
                 for i in range(nt):
                     states[b, step + 1, i] = X[i, b]
-                if status[b] != RUNNING:
-                    last = step + 1  # this lane stopped: its last row is evaluated before the next step
