@@ -334,6 +334,18 @@ def test_batched_sweep_rows_equal_single_runs(tmp_path):
     _check_rows_match_single_runs(plan, table(tmp_path / "a"))
 
 
+def test_monte_carlo_batch_on_one_design_equals_single_runs(tmp_path):
+    """One design flown by eight masses (the kernel stores the shared controller once): every row
+    equals ``poledrone run`` of its point, including the heavy ones that sink out of their bounds."""
+    base = short({"design_plant": {"mass": 0.5}, "simulation": {"bounds": {"z": [-0.05, 5.0]}}}, duration=1.0)
+    grid = ["plant.mass=0.2,0.45,0.5,0.55,1.0,5.0,8.0,20.0"]
+    plan = plan_sweep(base, grid=grid)
+    sweep(base, tmp_path / "m", grid=grid, batch_size=8)
+    rows = table(tmp_path / "m")
+    assert len({r["status"] for r in rows.values()}) >= 2
+    _check_rows_match_single_runs(plan, rows)
+
+
 def test_batched_sweep_with_observer_and_noise_equals_single_runs(tmp_path):
     base = load_config(CONFIGS / "sweeps" / "observer_poles.yaml", overrides=["simulation.duration=1.0",
                                                                               "simulation.metrics_from=0.5"])
