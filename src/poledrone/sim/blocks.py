@@ -70,16 +70,19 @@ linearizing what RK4 integrates), latency in RK4 evaluations, controller / obser
 state counts, actuator kind (layout.ACT_*)."""
 
 
-@numba.njit(**JIT)
-def registers(n_ctrl, n_obs, nb):
-    """The signal registers R of a batch (layout.R_*; v and z after R_V)."""
-    return np.zeros((R_V + (n_ctrl + N_PLANT + 2 * n_obs) + (n_ctrl + N_U + n_obs), nb))
+Work = namedtuple("Work", "R buf K Ksum S lane jump")
+"""The scratch of an integration, allocated by :func:`work` (in Python: the compiled code allocates
+nothing): R the signal registers (layout.R_*; v and z after R_V), buf (max(delay, 1), 4, nb) the
+latency buffer, K, Ksum, S (n_tot, nb) RK4's slope, weighted sum and stage state, lane a tuple of
+one lane's plant state, input, parameters, force and derivative, jump (5,) an impulse's velocity jump."""
 
 
-@numba.njit(**JIT)
-def lane_scratch():
-    """One lane's plant state, input, parameters, force and derivative (for the model's scalar code)."""
-    return np.zeros(N_PLANT), np.zeros(N_U), np.zeros(9), np.zeros(N_FORCE), np.zeros(N_PLANT)
+def work(*, n_tot: int, n_ctrl: int, n_obs: int, nb: int, delay_stages: int) -> Work:
+    """The zeroed scratch of an integration of ``nb`` lanes (:class:`Work`)."""
+    z = np.zeros
+    return Work(R=z((R_V + (n_ctrl + N_PLANT + 2 * n_obs) + (n_ctrl + N_U + n_obs), nb)),
+                buf=z((max(delay_stages, 1), N_U, nb)), K=z((n_tot, nb)), Ksum=z((n_tot, nb)), S=z((n_tot, nb)),
+                lane=(z(N_PLANT), z(N_U), z(9), z(N_FORCE), z(N_PLANT)), jump=z(5))
 
 
 # --------------------------------------------------------------------------- sensors

@@ -24,11 +24,11 @@ import numpy as np
 
 from ..model.pole import impulse_jump
 from .blocks import (  # noqa: F401  (the named tuples are the kernel's argument types)
-    JIT, BLOCK, Actuators, Controller, Disturbances, Limits, Noise, Schedule, evaluate, lane_scratch, log_signals,
-    noise_at, registers, step_filters,
+    JIT, BLOCK, Actuators, Controller, Disturbances, Limits, Noise, Schedule, Work, evaluate, log_signals, noise_at,
+    step_filters,
 )
 from .layout import (
-    COMPLETED, DIVERGED, IMPULSE_ROWS, N_PLANT, N_U, OUT_OF_BOUNDS, P_A, P_B, POLE_DROPPED, PUSH_J, PUSH_STEP,
+    COMPLETED, DIVERGED, IMPULSE_ROWS, N_PLANT, OUT_OF_BOUNDS, P_A, P_B, POLE_DROPPED, PUSH_J, PUSH_STEP,
     PUSH_TO_POLE, R_CMD, R_DELAYED, R_NOISE, RUNNING, STAGES,
 )
 
@@ -36,18 +36,16 @@ _impulse_jump = numba.njit(**JIT)(impulse_jump)
 
 
 @numba.njit(**JIT)
-def derivative(X, ref, force, P, ctl: Controller, act: Actuators, sz: Schedule, noise, out):
+def derivative(X, ref, force, P, ctl: Controller, act: Actuators, sz: Schedule, noise, w: Work, out):
     """dX/dt of every lane of X (n_tot, nb) at stage 0, for Python callers: ref (1, 3) m, force
     (1, 3, nb) N and noise (16, nb) given, the held command zero, a fresh latency buffer (du = 0 in
-    flight)."""
+    flight); ``w`` a zeroed :class:`Work`."""
     nb = X.shape[1]
-    R = registers(sz.n_ctrl, sz.n_obs, nb)
     for i in range(N_PLANT):
         for b in range(nb):
-            R[R_NOISE + i, b] = noise[i, b]
-    buf = np.zeros((max(sz.delay_stages, 1), N_U, nb))
+            w.R[R_NOISE + i, b] = noise[i, b]
     first = np.int64(0)
-    evaluate(X, ref, first, force, first, first, np.bool_(False), P, ctl, act, sz, R, lane_scratch(), buf, out, first, nb)
+    evaluate(X, ref, first, force, first, first, np.bool_(False), P, ctl, act, sz, w.R, w.lane, w.buf, out, first, nb)
 
 
 # --------------------------------------------------------------------------- disturbances
@@ -94,31 +92,27 @@ def check_lanes(X, step, lim: Limits, status, n_valid):
 
 
 @numba.njit(**JIT)
-def integrate(X0, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: Noise, L: Limits, sz: Schedule,
-              states, signals, status, n_valid, slope):
+def integrate(X, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: Noise, L: Limits, sz: Schedule,
+              w: Work, states, signals, status, n_valid, slope):
     """RK4 over a batch of lanes.
 
     Parameters
     ----------
-    X0 : (n_tot, nb) initial states; ref : (2 nsteps nsub + 1, 3) reference at every half substep, m
+    X : (n_tot, nb) initial states, integrated in place; ref : (2 nsteps nsub + 1, 3) reference at every
+        half substep, m
     dt : logged step, s; P : (9, nb) plant parameters
-    C, A, D, N, L : named tuples of lane arrays (see their docstrings); sz : :class:`Schedule`
+    C, A, D, N, L : named tuples of lane arrays (see their docstrings); sz : :class:`Schedule`;
+    w : a zeroed :class:`Work` (:func:`~poledrone.sim.blocks.work`)
     states : (nb, nsteps + 1, n_tot), signals : (nb, nsteps + 1, N_SIG) — filled up to n_valid[b]
     status, n_valid : (nb,) int — layout status code, logged rows
     slope : (n_tot, nb) — dX/dt at the last logged row of each lane that did not diverge (with
-        ``nsteps = 0``: at X0); a diverged lane's column is left as it was
+        ``nsteps = 0``: at the initial state); a diverged lane's column is left as it was
     """
-    nt, nb = X0.shape
-    X = X0.copy()
+    nt, nb = X.shape
     nsub, nc, no = sz.nsub, sz.n_ctrl, sz.n_obs
     h = dt / nsub
-    R = registers(nc, no, nb)
-    buf = np.zeros((max(sz.delay_stages, 1), N_U, nb))  # the latency buffer: one command per RK4 evaluation
-    lane = lane_scratch()
-    jump = np.zeros(5)
-    K = np.empty((nt, nb))     # the slope of the current RK4 evaluation
-    Ksum = np.empty((nt, nb))  # k1 + 2 k2 + 2 k3 + k4, summed left to right as the evaluations come
-    S = np.empty((nt, nb))     # the state an evaluation sees
+    R, buf, lane, jump = w.R, w.buf, w.lane, w.jump  # registers, latency buffer (a command per RK4 evaluation)
+    K, Ksum, S = w.K, w.Ksum, w.S  # the current slope, k1 + 2 k2 + 2 k3 + k4 (summed as they come), stage state
     src = R_DELAYED if sz.delay_stages else R_CMD
     rows = D.force.shape[0]
     first = np.int64(0)

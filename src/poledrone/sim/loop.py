@@ -29,6 +29,7 @@ from ..model.names import IDX, N_STATES
 from ..model.plant import hover, plant_vector
 from . import kernel
 from .actuators import mixer
+from .blocks import work
 from .disturbances import force_schedule, push_table
 from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_PUSH_COLS, N_ROTORS, N_SIG, N_U, STAGES
 from .noise import NoiseSchedule, noise_schedule
@@ -196,7 +197,7 @@ def lanes(mats: list[LoopMatrices]) -> dict:
     m0 = mats[0]
     rows, cols, vals, start = _linear(mats)
     return dict(
-        X0=last("x0"), P=last("p"),
+        X=last("x0"), P=last("p"),
         C=kernel.Controller(ustar=last("ustar"), rows=rows, cols=cols, vals=vals, row_start=start,
                             observer_feedback=last("use_obs", bool)),
         A=kernel.Actuators(mix=last("mix"), unmix=last("unmix"), f_min=last("f_min"), f_max=last("f_max"),
@@ -221,6 +222,11 @@ def _tiled(m: LoopMatrices, k: int) -> dict:
                 L=kernel.Limits(*(tile(a) for a in one["L"])))
 
 
+def work_for(m: LoopMatrices, *, nb: int) -> kernel.Work:
+    """The zeroed scratch of integrating ``nb`` lanes shaped like this loop."""
+    return work(n_tot=m.x0.size, n_ctrl=m.n_ctrl, n_obs=m.n_obs, nb=nb, delay_stages=m.delay_steps * STAGES)
+
+
 def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, noise16: np.ndarray,
                            force: np.ndarray | None = None) -> np.ndarray:
     """dX/dt of the closed loop at one instant (for reference solvers and linearization).
@@ -241,7 +247,7 @@ def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, n
     out = np.empty((X.size, 1))
     kernel.derivative(np.ascontiguousarray(X, dtype=float).reshape(-1, 1), np.ascontiguousarray(ref, dtype=float).reshape(1, 3),
                       np.ascontiguousarray(f, dtype=float).reshape(1, 3, 1), a["P"], a["C"], a["A"], a["sz"],
-                      np.ascontiguousarray(noise16, dtype=float).reshape(-1, 1), out)
+                      np.ascontiguousarray(noise16, dtype=float).reshape(-1, 1), work_for(m, nb=1), out)
     return out[:, 0]
 
 
@@ -255,15 +261,16 @@ def slopes(m: LoopMatrices, X: np.ndarray, *, noise16: np.ndarray, force: np.nda
     """
     n, k = X.shape
     a = _tiled(m, k)
-    a["X0"] = np.ascontiguousarray(X, dtype=float)
+    a["X"] = np.array(X, dtype=float, order="C")  # integrated in place (zero steps: unchanged)
     a["D"] = kernel.Disturbances(force=np.ascontiguousarray(np.repeat(np.asarray(force, float)[None, :, None], k, axis=2)),
                                  pushes=np.zeros((k, 0, N_PUSH_COLS)))
     a["N"] = kernel.Noise(values=np.ascontiguousarray(np.repeat(np.asarray(noise16, float)[None, :, None], k, axis=2)),
                           channels=np.arange(N_STATES, dtype=np.int64), sample_times=np.ones(N_STATES))
     sz = schedule(m, nsub=1, nsteps=0)._replace(sample_every=-1 if m.sample_every > 0 else 0)
     out = np.empty((n, k))
-    kernel.integrate(ref=np.zeros((1, 3)), dt=1.0, sz=sz, states=np.empty((k, 1, n)), signals=np.zeros((k, 1, N_SIG)),
-                     status=np.zeros(k, np.int64), n_valid=np.zeros(k, np.int64), slope=out, **a)
+    kernel.integrate(ref=np.zeros((1, 3)), dt=1.0, sz=sz, w=work_for(m, nb=k), states=np.empty((k, 1, n)),
+                     signals=np.zeros((k, 1, N_SIG)), status=np.zeros(k, np.int64), n_valid=np.zeros(k, np.int64),
+                     slope=out, **a)
     return out
 
 
@@ -301,4 +308,4 @@ def substeps_for(lam_max: float, dt: float) -> int:
 
 
 __all__ = ["LoopMatrices", "MAX_SUBSTEPS", "STABILITY_LIMIT", "SimulationError",
-           "closed_loop_derivative", "fastest_mode", "lanes", "loop_matrices", "schedule", "slopes", "substeps_for", "zoh"]
+           "closed_loop_derivative", "fastest_mode", "lanes", "loop_matrices", "schedule", "slopes", "work_for", "substeps_for", "zoh"]

@@ -26,6 +26,7 @@ import numpy as np
 from ..config.schema import ExperimentConfig
 from ..control.design import Design
 from . import kernel
+from .blocks import work
 from .layout import N_SIG
 from .loop import (
     MAX_SUBSTEPS, STABILITY_LIMIT, LoopMatrices, SimulationError, closed_loop_derivative, fastest_mode,
@@ -107,8 +108,10 @@ def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None) -
     signals = np.zeros((nb, nsteps + 1, N_SIG))
     status = np.zeros(nb, np.int64)
     n_valid = np.zeros(nb, np.int64)
-    kernel.integrate(ref=ref, dt=dt, sz=schedule(mats[0], nsub=nsub, nsteps=nsteps), states=states,
-                     signals=signals, status=status, n_valid=n_valid, slope=np.empty((n_tot, nb)), **lanes(mats))
+    sz = schedule(mats[0], nsub=nsub, nsteps=nsteps)
+    w = work(n_tot=n_tot, n_ctrl=sz.n_ctrl, n_obs=sz.n_obs, nb=nb, delay_stages=sz.delay_stages)
+    kernel.integrate(ref=ref, dt=dt, sz=sz, w=w, states=states, signals=signals, status=status, n_valid=n_valid,
+                     slope=np.empty((n_tot, nb)), **lanes(mats))
     wall = (_time.perf_counter() - t0) / nb
     return [
         build_result(r.config, r.design, r.loop, states[b, : n_valid[b]], signals[b, : n_valid[b]], int(status[b]),
