@@ -120,8 +120,8 @@ def _metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
     roll, pitch = x[:, IDX["roll"]], x[:, IDX["pitch"]]
     # peaks of monotone maps are the maps of the extreme arguments (arccos falls, arcsin rises):
     # one inverse trigonometric function per metric instead of one per sample
-    tilt = np.arccos(np.clip(np.min(np.cos(roll) * np.cos(pitch), initial=1.0), -1.0, 1.0)) if t.size else np.zeros(0)
-    pole = np.arcsin(np.clip(np.max(np.hypot(a, b), initial=0.0) / L, 0.0, 1.0)) if t.size else np.zeros(0)
+    tilt = np.arccos(np.clip(np.min(np.cos(roll) * np.cos(pitch)), -1.0, 1.0)) if t.size else np.zeros(0)
+    pole = np.arcsin(np.clip(np.max(np.hypot(a, b)) / L, 0.0, 1.0)) if t.size else np.zeros(0)
     pole_axis = np.arcsin(np.clip(np.maximum(_peak(a), _peak(b)) / L, 0.0, 1.0)) if t.size else np.zeros(0)
     pos = x[:, [IDX["x"], IDX["y"], IDX["z"]]]
     err = pos - result.reference

@@ -77,11 +77,12 @@ latency buffer, K, Ksum, S (n_tot, nb) RK4's slope, weighted sum and stage state
 one lane's plant state, input, parameters, force and derivative, jump (5,) an impulse's velocity jump."""
 
 
-def work(*, n_tot: int, n_ctrl: int, n_obs: int, nb: int, delay_stages: int) -> Work:
-    """The zeroed scratch of an integration of ``nb`` lanes (:class:`Work`)."""
+def work(*, sz: "Schedule", n_tot: int, nb: int) -> Work:
+    """The zeroed scratch of integrating ``nb`` lanes of ``n_tot`` states on schedule ``sz`` (:class:`Work`)."""
     z = np.zeros
-    return Work(R=z((R_V + (n_ctrl + N_PLANT + 2 * n_obs) + (n_ctrl + N_U + n_obs), nb)),
-                buf=z((max(delay_stages, 1), N_U, nb)), K=z((n_tot, nb)), Ksum=z((n_tot, nb)), S=z((n_tot, nb)),
+    nc, no = sz.n_ctrl, sz.n_obs
+    return Work(R=z((R_V + (nc + N_PLANT + 2 * no) + (nc + N_U + no), nb)),
+                buf=z((max(sz.delay_stages, 1), N_U, nb)), K=z((n_tot, nb)), Ksum=z((n_tot, nb)), S=z((n_tot, nb)),
                 lane=(z(N_PLANT), z(N_U), z(9), z(N_FORCE), z(N_PLANT)), jump=z(5))
 
 

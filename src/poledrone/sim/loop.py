@@ -222,11 +222,6 @@ def _tiled(m: LoopMatrices, k: int) -> dict:
                 L=kernel.Limits(*(tile(a) for a in one["L"])))
 
 
-def work_for(m: LoopMatrices, *, nb: int) -> kernel.Work:
-    """The zeroed scratch of integrating ``nb`` lanes shaped like this loop."""
-    return work(n_tot=m.x0.size, n_ctrl=m.n_ctrl, n_obs=m.n_obs, nb=nb, delay_stages=m.delay_steps * STAGES)
-
-
 def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, noise16: np.ndarray,
                            force: np.ndarray | None = None) -> np.ndarray:
     """dX/dt of the closed loop at one instant (for reference solvers and linearization).
@@ -247,7 +242,7 @@ def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, n
     out = np.empty((X.size, 1))
     kernel.derivative(np.ascontiguousarray(X, dtype=float).reshape(-1, 1), np.ascontiguousarray(ref, dtype=float).reshape(1, 3),
                       np.ascontiguousarray(f, dtype=float).reshape(1, 3, 1), a["P"], a["C"], a["A"], a["sz"],
-                      np.ascontiguousarray(noise16, dtype=float).reshape(-1, 1), work_for(m, nb=1), out)
+                      np.ascontiguousarray(noise16, dtype=float).reshape(-1, 1), work(sz=a["sz"], n_tot=X.size, nb=1), out)
     return out[:, 0]
 
 
@@ -268,7 +263,7 @@ def slopes(m: LoopMatrices, X: np.ndarray, *, noise16: np.ndarray, force: np.nda
                           channels=np.arange(N_STATES, dtype=np.int64), sample_times=np.ones(N_STATES))
     sz = schedule(m, nsub=1, nsteps=0)._replace(sample_every=-1 if m.sample_every > 0 else 0)
     out = np.empty((n, k))
-    kernel.integrate(ref=np.zeros((1, 3)), dt=1.0, sz=sz, w=work_for(m, nb=k), states=np.empty((k, 1, n)),
+    kernel.integrate(ref=np.zeros((1, 3)), dt=1.0, sz=sz, w=work(sz=sz, n_tot=n, nb=k), states=np.empty((k, 1, n)),
                      signals=np.zeros((k, 1, N_SIG)), status=np.zeros(k, np.int64), n_valid=np.zeros(k, np.int64),
                      slope=out, **a)
     return out
@@ -308,4 +303,4 @@ def substeps_for(lam_max: float, dt: float) -> int:
 
 
 __all__ = ["LoopMatrices", "MAX_SUBSTEPS", "STABILITY_LIMIT", "SimulationError",
-           "closed_loop_derivative", "fastest_mode", "lanes", "loop_matrices", "schedule", "slopes", "work_for", "substeps_for", "zoh"]
+           "closed_loop_derivative", "fastest_mode", "lanes", "loop_matrices", "schedule", "slopes", "substeps_for", "zoh"]

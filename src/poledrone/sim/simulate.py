@@ -109,9 +109,8 @@ def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None) -
     status = np.zeros(nb, np.int64)
     n_valid = np.zeros(nb, np.int64)
     sz = schedule(mats[0], nsub=nsub, nsteps=nsteps)
-    w = work(n_tot=n_tot, n_ctrl=sz.n_ctrl, n_obs=sz.n_obs, nb=nb, delay_stages=sz.delay_stages)
-    kernel.integrate(ref=ref, dt=dt, sz=sz, w=w, states=states, signals=signals, status=status, n_valid=n_valid,
-                     slope=np.empty((n_tot, nb)), **lanes(mats))
+    kernel.integrate(ref=ref, dt=dt, sz=sz, w=work(sz=sz, n_tot=n_tot, nb=nb), states=states, signals=signals,
+                     status=status, n_valid=n_valid, slope=np.empty((n_tot, nb)), **lanes(mats))
     wall = (_time.perf_counter() - t0) / nb
     return [
         build_result(r.config, r.design, r.loop, states[b, : n_valid[b]], signals[b, : n_valid[b]], int(status[b]),
