@@ -15,7 +15,14 @@ from poledrone.model.plant import PlantParams, dynamics, plant_vector
 
 
 JIT = dict(cache=True, error_model="numpy")
-rhs_coupled_nb = numba.njit(**JIT)(rp.rhs_coupled)
+rhs_lanes_nb = numba.njit(**JIT)(rp.rhs_lanes)
+
+
+def rhs_coupled_nb(x, u, p, fe, out):
+    """rhs_coupled through the compiled lane code (the kernel's), one lane."""
+    rhs_lanes_nb(x[:, None], u[:, None], p[:, None], fe[:, None], out[:, None], np.empty((6, 1), x.dtype), 0, 1)
+
+
 IMPLS = {"python": rp.rhs_coupled, "numba": rhs_coupled_nb}
 
 M, JXYZ, L, G = 0.5, (3.2e-3, 3.2e-3, 5.5e-3), 1.0, 9.81
@@ -470,6 +477,24 @@ def test_plant_with_zero_pole_mass_is_the_thesis_model_bit_for_bit():
     assert_array_equal(plant_vector(plant)[6:], [0.0, L, 0.0])
 
 
+def test_lanes_are_independent_and_equal_one_lane_each_bit_for_bit():
+    """A batch mixing massless and massive poles: every lane of the compiled lane code equals the
+    Python one-lane evaluation of its column exactly; lanes outside b0..b1 are not touched."""
+    rng = np.random.default_rng(7)
+    nb = 9
+    params = [rp.coupled_params(M * (1 + 0.1 * b), JXYZ, L, G, (0.0, 0.05, 0.7)[b % 3],
+                                ("point_mass", "uniform_rod")[b % 2]) for b in range(nb)]
+    P = np.array(params).T.copy()
+    X = np.array([random_state(rng) for _ in range(nb)]).T.copy()
+    Uin = np.array([random_input(rng) for _ in range(nb)]).T.copy()
+    F = rng.uniform(-1, 1, (3, nb))
+    out = np.full((16, nb), np.nan)
+    rhs_lanes_nb(X, Uin, P, F, out, np.empty((6, nb)), np.uint64(1), np.uint64(nb))
+    assert np.isnan(out[:, 0]).all()
+    for b in range(1, nb):
+        assert_array_equal(out[:, b], f(X[:, b], Uin[:, b], P[:, b], F[:, b], rp.rhs_coupled), err_msg=f"lane {b}")
+
+
 @pytest.mark.parametrize("kind", ["point_mass", "uniform_rod"])
 @pytest.mark.parametrize("target", ["drone", "pole"])
 def test_kernel_impulse_jump_equals_the_linear_algebra(kind, target):
@@ -482,5 +507,5 @@ def test_kernel_impulse_jump_equals_the_linear_algebra(kind, target):
         for _ in range(10):
             x, imp = random_state(rng), rng.uniform(-1, 1, 3)
             out = np.zeros(5)
-            jump(x, p, imp, target == "pole", out)
+            jump(x, p, imp, target == "pole", out, np.full((5, 6), np.nan))
             assert_allclose(out, rp.impulse_velocity_change(x, p, imp, target), rtol=1e-12, atol=1e-13)

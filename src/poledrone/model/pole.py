@@ -69,7 +69,7 @@ N_PARAMS = 9
 
 
 def rhs_coupled(x, u, p, f_ext, out):
-    """Write dx/dt of the drone + rigid pole into ``out`` (plain scalar code for numba).
+    """Write dx/dt of the drone + rigid pole into ``out``: one lane of :func:`rhs_lanes`.
 
     Parameters
     ----------
@@ -81,74 +81,96 @@ def rhs_coupled(x, u, p, f_ext, out):
     f_ext : (3,) array — external inertial force on the drone, N (e.g. wind)
     out : (16,) array — receives dx/dt
     """
-    m, jx, jy, jz, length, g = p[0], p[1], p[2], p[3], p[4], p[5]
-    m_p, l_c, i_p = p[6], p[7], p[8]
-    phi, theta, psi = x[6], x[7], x[8]
-    wx, wy, wz = x[9], x[10], x[11]
-    a, va, b, vb = x[12], x[13], x[14], x[15]
-    thrust = u[0]
-    cphi, sphi = np.cos(phi), np.sin(phi)
-    cth, sth = np.cos(theta), np.sin(theta)
-    cpsi, spsi = np.cos(psi), np.sin(psi)
+    trig = np.empty((6, 1), dtype=x.dtype)
+    rhs_lanes(x[:, None], u[:, None], p[:, None], f_ext[:, None], out[:, None], trig, 0, 1)
 
-    # RPY kinematics (thesis 3.7) and Euler's equations
-    out[0] = x[1]
-    out[2] = x[3]
-    out[4] = x[5]
-    out[6] = wx + sth / cth * (wy * sphi + wz * cphi)
-    out[7] = wy * cphi - wz * sphi
-    out[8] = (wy * sphi + wz * cphi) / cth
-    out[9] = (u[1] + (jy - jz) * wy * wz) / jx
-    out[10] = (u[2] + (jz - jx) * wz * wx) / jy
-    out[11] = (u[3] + (jx - jy) * wx * wy) / jz
 
-    # rod constraint kinematics (shared by both branches)
-    zeta2 = length * length - a * a - b * b
-    zeta = np.sqrt(zeta2)
-    dzeta = -(a * va + b * vb) / zeta
-    s2 = va * va + vb * vb + dzeta * dzeta
-    m11 = zeta2 + a * a
-    m12 = a * b
-    m22 = zeta2 + b * b
-    det = zeta2 * length * length  # = m11 m22 - m12^2, exactly, without the cancellation
-    out[12] = va
-    out[14] = vb
+def rhs_lanes(x, u, p, f_ext, out, trig, b0, b1):
+    """dx/dt of the drone + rigid pole for lanes (columns) b0..b1-1: plain code for numba.
 
-    if m_p == 0.0:
+    The lane is the last axis of every array, so a compiled caller's loop over the lanes
+    becomes SIMD arithmetic across them.  The trigonometric functions come first, in a loop of
+    their own (library calls do not vectorize); the branch on ``m_p`` is a choice per lane
+    between two values both computed, so the loop has no control flow.  A lane's arithmetic is
+    the same, operation for operation, whatever the other lanes hold.
+
+    Parameters
+    ----------
+    x : (>= 16, nb) array — states (rows as in :func:`rhs_coupled`); real or complex
+    u : (4, nb) array — inputs, N and N m
+    p : (9, nb) array — parameters (see :func:`rhs_coupled`)
+    f_ext : (3, nb) array — external force on the drone, N
+    out : (>= 16, nb) array — receives dx/dt in rows 0..15
+    trig : (6, nb) array, x's dtype — scratch: cos and sin of roll, pitch, yaw
+    b0, b1 : lanes b0 <= b < b1 (a compiled caller passes unsigned integers)
+    """
+    for b in range(b0, b1):
+        trig[0, b], trig[1, b] = np.cos(x[6, b]), np.sin(x[6, b])
+        trig[2, b], trig[3, b] = np.cos(x[7, b]), np.sin(x[7, b])
+        trig[4, b], trig[5, b] = np.cos(x[8, b]), np.sin(x[8, b])
+    for b in range(b0, b1):
+        m, jx, jy, jz, length, g = p[0, b], p[1, b], p[2, b], p[3, b], p[4, b], p[5, b]
+        m_p, l_c, i_p = p[6, b], p[7, b], p[8, b]
+        wx, wy, wz = x[9, b], x[10, b], x[11, b]
+        a, va, bb, vb = x[12, b], x[13, b], x[14, b], x[15, b]
+        thrust = u[0, b]
+        cphi, sphi, cth, sth, cpsi, spsi = trig[0, b], trig[1, b], trig[2, b], trig[3, b], trig[4, b], trig[5, b]
+
+        # RPY kinematics (thesis 3.7) and Euler's equations
+        out[0, b] = x[1, b]
+        out[2, b] = x[3, b]
+        out[4, b] = x[5, b]
+        out[6, b] = wx + sth / cth * (wy * sphi + wz * cphi)
+        out[7, b] = wy * cphi - wz * sphi
+        out[8, b] = (wy * sphi + wz * cphi) / cth
+        out[9, b] = (u[1, b] + (jy - jz) * wy * wz) / jx
+        out[10, b] = (u[2, b] + (jz - jx) * wz * wx) / jy
+        out[11, b] = (u[3, b] + (jx - jy) * wx * wy) / jz
+
+        # rod constraint kinematics (shared by both branches)
+        zeta2 = length * length - a * a - bb * bb
+        zeta = np.sqrt(zeta2)
+        dzeta = -(a * va + bb * vb) / zeta
+        s2 = va * va + vb * vb + dzeta * dzeta
+        m11 = zeta2 + a * a
+        m12 = a * bb
+        m22 = zeta2 + bb * bb
+        det = zeta2 * length * length  # = m11 m22 - m12^2, exactly, without the cancellation
+        out[12, b] = va
+        out[14, b] = vb
+
         # massless pole: the thesis's 3D model verbatim, wind added to the drone's acceleration
-        acc_x = thrust / m * (cphi * sth * cpsi + sphi * spsi) + f_ext[0] / m
-        acc_y = thrust / m * (cphi * sth * spsi - sphi * cpsi) + f_ext[1] / m
-        acc_z = thrust / m * (cphi * cth) + f_ext[2] / m - g
-        out[1] = acc_x
-        out[3] = acc_y
-        out[5] = acc_z
-        gz = acc_z + g
-        r1 = a * zeta * gz - acc_x * zeta2 - a * s2
-        r2 = b * zeta * gz - acc_y * zeta2 - b * s2
-        out[13] = (m22 * r1 - m12 * r2) / det
-        out[15] = (m11 * r2 - m12 * r1) / det
-        return
+        acc_x = thrust / m * (cphi * sth * cpsi + sphi * spsi) + f_ext[0, b] / m
+        acc_y = thrust / m * (cphi * sth * spsi - sphi * cpsi) + f_ext[1, b] / m
+        acc_z = thrust / m * (cphi * cth) + f_ext[2, b] / m - g
+        gz0 = acc_z + g
+        r1_0 = a * zeta * gz0 - acc_x * zeta2 - a * s2
+        r2_0 = bb * zeta * gz0 - acc_y * zeta2 - bb * s2
 
-    # rigid pole with mass: analytic elimination of the 5x5 system (module docstring)
-    mt = m + m_p
-    fx = thrust * (cphi * sth * cpsi + sphi * spsi) + f_ext[0]
-    fy = thrust * (cphi * sth * spsi - sphi * cpsi) + f_ext[1]
-    fz = thrust * (cphi * cth) + f_ext[2]
-    w = l_c * length / ((i_p / m_p) * mt - m_p * l_c * l_c)
-    gx = w * fx
-    gy = w * fy
-    gz = w * fz
-    r1 = a * zeta * gz - gx * zeta2 - a * s2
-    r2 = b * zeta * gz - gy * zeta2 - b * s2
-    dda = (m22 * r1 - m12 * r2) / det
-    ddb = (m11 * r2 - m12 * r1) / det
-    ddzeta = -(a * dda + b * ddb + s2) / zeta
-    k = m_p * l_c / (length * mt)  # mu c
-    out[1] = fx / mt - k * dda
-    out[3] = fy / mt - k * ddb
-    out[5] = fz / mt - g - k * ddzeta
-    out[13] = dda
-    out[15] = ddb
+        # rigid pole with mass: analytic elimination of the 5x5 system (module docstring); for
+        # m_p = 0 it is not chosen, and its divisors are replaced by 1 so that it stays finite
+        massless = m_p == 0.0
+        mt = m + m_p
+        fx = thrust * (cphi * sth * cpsi + sphi * spsi) + f_ext[0, b]
+        fy = thrust * (cphi * sth * spsi - sphi * cpsi) + f_ext[1, b]
+        fz = thrust * (cphi * cth) + f_ext[2, b]
+        den = (i_p / (1.0 if massless else m_p)) * mt - m_p * l_c * l_c
+        w = l_c * length / (1.0 if massless else den)
+        gx = w * fx
+        gy = w * fy
+        gz = w * fz
+        r1 = a * zeta * gz - gx * zeta2 - a * s2
+        r2 = bb * zeta * gz - gy * zeta2 - bb * s2
+        dda = (m22 * r1 - m12 * r2) / det
+        ddb = (m11 * r2 - m12 * r1) / det
+        ddzeta = -(a * dda + bb * ddb + s2) / zeta
+        k = m_p * l_c / (length * mt)  # mu c
+
+        out[1, b] = acc_x if massless else fx / mt - k * dda
+        out[3, b] = acc_y if massless else fy / mt - k * ddb
+        out[5, b] = acc_z if massless else fz / mt - g - k * ddzeta
+        out[13, b] = (m22 * r1_0 - m12 * r2_0) / det if massless else dda
+        out[15, b] = (m11 * r2_0 - m12 * r1_0) / det if massless else ddb
 
 
 def pole_params(kind, mass, length):
@@ -269,7 +291,7 @@ def impulse_velocity_change(x, p, impulse, target):
     return np.linalg.solve(generalized_mass_matrix(x, p), gen)
 
 
-def impulse_jump(x, p, impulse, to_pole, out):
+def impulse_jump(x, p, impulse, to_pole, out, mq):
     """:func:`impulse_velocity_change` in plain scalar code (numba compiles it into the kernel).
 
     Parameters
@@ -280,6 +302,8 @@ def impulse_jump(x, p, impulse, to_pole, out):
     to_pole : bool — the impulse acts on the pole's end (needs ``m_p > 0``; the config checks it),
         else on the drone's CoM
     out : (5,) array — receives the jump of (vx, vy, vz, va, vb), m/s
+    mq : (5, 6) array — scratch (the augmented system), overwritten; the caller allocates it,
+        so the compiled kernel allocates nothing
     """
     m, length, m_p, l_c, i_p = p[0], p[4], p[6], p[7], p[8]
     a, b = x[12], x[14]
@@ -298,7 +322,7 @@ def impulse_jump(x, p, impulse, to_pole, out):
     mt = m + m_p
     k = m_p * l_c / length
     r = i_p / (length * length)
-    mq = np.zeros((5, 6))  # augmented [Mq | generalized impulse]
+    mq[:, :] = 0.0  # augmented [Mq | generalized impulse]
     for i in range(3):
         mq[i, i] = mt
     jac = ((1.0, 0.0), (0.0, 1.0), (j31, j32))

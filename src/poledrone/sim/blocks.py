@@ -29,7 +29,7 @@ from collections import namedtuple
 import numba
 import numpy as np
 
-from ..model.pole import rhs_coupled
+from ..model.pole import N_PARAMS, rhs_lanes
 from .layout import (
     ACT_IDEAL, N_FORCE, N_OBS, N_PLANT, N_ROTORS, N_U, OBS_INPUTS, P_A, R_CMD, R_DELAYED, R_F, R_F_CMD, R_HELD,
     R_NOISE, R_U, R_V, R_Y, REF_ROWS, SIG_CMD, SIG_DELAYED, SIG_FORCE, SIG_ROTOR, SIG_ROTOR_CMD, SIG_U,
@@ -45,7 +45,7 @@ LEAF = dict(BLOCK, inline="always")  # blocks inside an evaluation: inlined, com
 # (numpy's wraparound), which keeps the compiler from vectorizing the loop; an unsigned one gives
 # contiguous SIMD loads and stores across the lanes.
 U = numba.uint64
-plant_rhs = numba.njit(**BLOCK)(rhs_coupled)    # the model's plain scalar code (allocates nothing), compiled here
+plant_rhs = numba.njit(**BLOCK)(rhs_lanes)    # the model's plain code over lanes (allocates nothing), compiled here
 
 FEW_LANES = 4  # below this many lanes the linear map runs lane by lane (see linear_map)
 
@@ -70,11 +70,12 @@ linearizing what RK4 integrates), latency in RK4 evaluations, controller / obser
 state counts, actuator kind (layout.ACT_*)."""
 
 
-Work = namedtuple("Work", "R buf K Ksum S lane jump")
+Work = namedtuple("Work", "R buf K Ksum S trig impulse")
 """The scratch of an integration, allocated by :func:`work` (in Python: the compiled code allocates
 nothing): R the signal registers (layout.R_*; v and z after R_V), buf (max(delay, 1), 4, nb) the
-latency buffer, K, Ksum, S (n_tot, nb) RK4's slope, weighted sum and stage state, lane a tuple of
-one lane's plant state, input, parameters, force and derivative, jump (5,) an impulse's velocity jump."""
+latency buffer, K, Ksum, S (n_tot, nb) RK4's slope, weighted sum and stage state, trig (6, nb) the
+plant's cosines and sines, impulse a tuple of one lane's scratch for an impulse: state (16,),
+parameters (9,), velocity jump (5,) and linear system (5, 6)."""
 
 
 def work(*, sz: "Schedule", n_tot: int, nb: int) -> Work:
@@ -83,7 +84,7 @@ def work(*, sz: "Schedule", n_tot: int, nb: int) -> Work:
     nc, no = sz.n_ctrl, sz.n_obs
     return Work(R=z((R_V + (nc + N_PLANT + 2 * no) + (nc + N_U + no), nb)),
                 buf=z((max(sz.delay_stages, 1), N_U, nb)), K=z((n_tot, nb)), Ksum=z((n_tot, nb)), S=z((n_tot, nb)),
-                lane=(z(N_PLANT), z(N_U), z(9), z(N_FORCE), z(N_PLANT)), jump=z(5))
+                trig=z((6, nb)), impulse=(z(N_PLANT), z(N_PARAMS), z(5), z((5, 6))))
 
 
 # --------------------------------------------------------------------------- sensors
@@ -251,28 +252,15 @@ def rotors(X, ustar, act: Actuators, n_lag, src, R, out, b0, b1):
 
 # --------------------------------------------------------------------------- plant
 @numba.njit(**LEAF)
-def plant(X, R, P, force, force_row, out, lane, b0, b1):
-    """dx/dt of the nonlinear model for the input R[R_U:] (the model's scalar code, one lane after
-    another through the one-lane scratch ``lane``)."""
-    xb, ub, pb, fb, ob = lane
-    for b in range(U(b0), U(b1)):
-        for i in range(N_PLANT):
-            xb[i] = X[i, b]
-        for r in range(N_U):
-            ub[r] = R[R_U + r, b]
-        for j in range(pb.shape[0]):
-            pb[j] = P[j, b]
-        for k in range(N_FORCE):
-            fb[k] = force[force_row, k, b]
-        plant_rhs(xb, ub, pb, fb, ob)
-        for i in range(N_PLANT):
-            out[i, b] = ob[i]
+def plant(X, R, P, force, force_row, out, trig, b0, b1):
+    """dx/dt of the nonlinear model (rows 0..15 of out) for the input R[R_U:], across the lanes."""
+    plant_rhs(X, R[R_U:R_U + N_U], P, force[force_row], out, trig, U(b0), U(b1))
 
 
 # --------------------------------------------------------------------------- one evaluation
 @numba.njit(**BLOCK)
 def evaluate(X, ref, ref_row, force, force_row, stage, sample_now, P, ctl: Controller, act: Actuators, sz: Schedule, R,
-             lane, buf, out, b0, b1):
+             trig, buf, out, b0, b1):
     """dX/dt (n_tot, nb) of the closed loop at RK4 evaluation ``stage``, lanes b0..b1-1; returns the
     first row of the controller's output z in R.
 
@@ -301,7 +289,7 @@ def evaluate(X, ref, ref_row, force, force_row, stage, sample_now, P, ctl: Contr
                 R[R_U + r, b] = ctl.ustar[r, b] + R[src + r, b]
     else:
         rotors(X, ctl.ustar, act, sz.n_lag, src, R, out, b0, b1)
-    plant(X, R, P, force, force_row, out, lane, b0, b1)
+    plant(X, R, P, force, force_row, out, trig, b0, b1)
     for i in range(nc):
         for b in range(U(b0), U(b1)):
             out[N_PLANT + i, b] = 0.0 if sampled else R[z + i, b]

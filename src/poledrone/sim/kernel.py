@@ -24,7 +24,7 @@ import numpy as np
 
 from ..model.pole import impulse_jump
 from .blocks import (  # noqa: F401  (the named tuples are the kernel's argument types)
-    JIT, BLOCK, Actuators, Controller, Disturbances, Limits, Noise, Schedule, Work, evaluate, log_signals, noise_at,
+    BLOCK, Actuators, Controller, Disturbances, Limits, Noise, Schedule, Work, evaluate, log_signals, noise_at,
     step_filters,
 )
 from .layout import (
@@ -32,10 +32,10 @@ from .layout import (
     PUSH_TO_POLE, R_CMD, R_DELAYED, R_NOISE, RUNNING, STAGES,
 )
 
-_impulse_jump = numba.njit(**JIT)(impulse_jump)
+_impulse_jump = numba.njit(**BLOCK)(impulse_jump)
 
 
-@numba.njit(**JIT)
+@numba.njit(**BLOCK)
 def derivative(X, ref, force, P, ctl: Controller, act: Actuators, sz: Schedule, noise, w: Work, out):
     """dX/dt of every lane of X (n_tot, nb) at stage 0, for Python callers: ref (1, 3) m, force
     (1, 3, nb) N and noise (16, nb) given, the held command zero, a fresh latency buffer (du = 0 in
@@ -45,21 +45,21 @@ def derivative(X, ref, force, P, ctl: Controller, act: Actuators, sz: Schedule, 
         for b in range(nb):
             w.R[R_NOISE + i, b] = noise[i, b]
     first = np.int64(0)
-    evaluate(X, ref, first, force, first, first, np.bool_(False), P, ctl, act, sz, w.R, w.lane, w.buf, out, first, nb)
+    evaluate(X, ref, first, force, first, first, np.bool_(False), P, ctl, act, sz, w.R, w.trig, w.buf, out, first, nb)
 
 
 # --------------------------------------------------------------------------- disturbances
-@numba.njit(**JIT)
-def apply_pushes(X, step, pushes, P, b, lane, jump):
-    """Velocity jumps of lane b's impulses due at the boundary of ``step``."""
-    xb, _, pb, _, _ = lane
+@numba.njit(**BLOCK)
+def apply_pushes(X, step, pushes, P, b, scratch):
+    """Velocity jumps of lane b's impulses due at the boundary of ``step`` (``scratch``: Work.impulse)."""
+    xb, pb, jump, mq = scratch
     for k in range(pushes.shape[1]):
         if int(pushes[b, k, PUSH_STEP]) == step:
             for i in range(N_PLANT):
                 xb[i] = X[i, b]
             for j in range(pb.shape[0]):
                 pb[j] = P[j, b]
-            _impulse_jump(xb, pb, pushes[b, k, PUSH_J:PUSH_J + 3], pushes[b, k, PUSH_TO_POLE] != 0.0, jump)
+            _impulse_jump(xb, pb, pushes[b, k, PUSH_J:PUSH_J + 3], pushes[b, k, PUSH_TO_POLE] != 0.0, jump, mq)
             for i in range(5):
                 X[IMPULSE_ROWS[i], b] += jump[i]
 
@@ -91,7 +91,7 @@ def check_lanes(X, step, lim: Limits, status, n_valid):
     return running
 
 
-@numba.njit(**JIT)
+@numba.njit(**BLOCK)
 def integrate(X, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: Noise, L: Limits, sz: Schedule,
               w: Work, states, signals, status, n_valid, slope):
     """RK4 over a batch of lanes.
@@ -111,14 +111,14 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: No
     nt, nb = X.shape
     nsub, nc, no = sz.nsub, sz.n_ctrl, sz.n_obs
     h = dt / nsub
-    R, buf, lane, jump = w.R, w.buf, w.lane, w.jump  # registers, latency buffer (a command per RK4 evaluation)
+    R, buf, trig, impulse = w.R, w.buf, w.trig, w.impulse  # registers, latency buffer (a command per RK4 evaluation)
     K, Ksum, S = w.K, w.Ksum, w.S  # the current slope, k1 + 2 k2 + 2 k3 + k4 (summed as they come), stage state
     src = R_DELAYED if sz.delay_stages else R_CMD
     rows = D.force.shape[0]
     first = np.int64(0)
     for b in range(nb):
         status[b] = RUNNING
-        apply_pushes(X, first, D.pushes, P, b, lane, jump)
+        apply_pushes(X, first, D.pushes, P, b, impulse)
         for i in range(nt):
             states[b, 0, i] = X[i, b]
     running = nb
@@ -141,7 +141,7 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: No
                         S[i, b] = X[i, b] if s == 0 else X[i, b] + a * K[i, b]
                 # a sample instant is the first evaluation of its step: at X, noise and reference of the instant
                 sample_now = sample_step and sub == 0 and s == 0
-                z = evaluate(S, ref, 2 * g + (s + 1) // 2, D.force, frow, STAGES * g + s, sample_now, P, C, A, sz, R, lane,
+                z = evaluate(S, ref, 2 * g + (s + 1) // 2, D.force, frow, STAGES * g + s, sample_now, P, C, A, sz, R, trig,
                              buf, K, first, nb)
                 if sample_now:  # the filters' next sample; the plant's slopes do not read them
                     step_filters(X, z, nc, no, R, first, nb)
@@ -155,10 +155,10 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: No
                                 slope[i, b] = K[i, b]
                     if final:
                         break
-                w = 1.0 if s == 0 or s == 3 else 2.0
+                weight = 1.0 if s == 0 or s == 3 else 2.0
                 for i in range(nt):
                     for b in range(nb):
-                        Ksum[i, b] = K[i, b] if s == 0 else Ksum[i, b] + w * K[i, b]
+                        Ksum[i, b] = K[i, b] if s == 0 else Ksum[i, b] + weight * K[i, b]
             if final:
                 break
             for i in range(nt):
@@ -168,7 +168,7 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: No
             break
         for b in range(nb):
             if status[b] == RUNNING:
-                apply_pushes(X, step + 1, D.pushes, P, b, lane, jump)
+                apply_pushes(X, step + 1, D.pushes, P, b, impulse)
         running = check_lanes(X, step, L, status, n_valid)
         for b in range(nb):
             if status[b] == RUNNING or (status[b] != DIVERGED and n_valid[b] == step + 2):
