@@ -96,11 +96,23 @@ def circular_mean_deg(angle_rad: np.ndarray) -> float:
     """
     if not np.size(angle_rad):
         return math.nan
-    mean = complex(np.mean(np.exp(1j * np.asarray(angle_rad, float))))
-    if abs(mean) < 1e-12:
+    angle = np.asarray(angle_rad, float)
+    return _mean_direction_deg(float(np.mean(np.cos(angle))), float(np.mean(np.sin(angle))))
+
+
+def _mean_direction_deg(cos_mean: float, sin_mean: float) -> float:
+    """The angle (deg, in (-180, 180]) of the mean unit vector (cos_mean, sin_mean); NaN below 1e-12."""
+    if math.hypot(cos_mean, sin_mean) < 1e-12:
         return math.nan
-    deg = math.degrees(math.atan2(mean.imag, mean.real))
+    deg = math.degrees(math.atan2(sin_mean, cos_mean))
     return 180.0 if deg == -180.0 else deg
+
+
+def _unit(u: np.ndarray, v: np.ndarray, norm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(u, v) / norm, and (1, 0) where norm is 0: the direction atan2(v, u) gives (0 at the origin)."""
+    zero = norm == 0.0
+    safe = np.where(zero, 1.0, norm)
+    return np.where(zero, 1.0, u / safe), v / safe
 
 
 def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
@@ -114,65 +126,80 @@ def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
 
 
 def _metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
+    # One pass per quantity over the logged columns (no (N, k) temporaries), and no trigonometric
+    # function per sample where a monotone map or an identity of unit vectors does the same.
     t, x = result.time, result.states
     L = config.plant.pole_length
+    n = t.size
+    nan = math.nan
     a, b = x[:, IDX["a"]], x[:, IDX["b"]]
-    roll, pitch = x[:, IDX["roll"]], x[:, IDX["pitch"]]
+    roll, pitch = x[:, IDX["roll"]].copy(), x[:, IDX["pitch"]].copy()  # contiguous: cos runs in SIMD
+    u = result.inputs
+    ref = result.reference
+    err = [x[:, IDX[k]] - ref[:, i] for i, k in enumerate("xyz")]
+    err_norm = np.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
+    # the window [window_start, end] is a slice: t is increasing
+    w = slice(int(np.searchsorted(t, config.simulation.window_start - 1e-12)), n)
+    w_err = err_norm[w]
+    du = result.du
+    du2 = du[:, 0] * du[:, 0] + du[:, 1] * du[:, 1] + du[:, 2] * du[:, 2] + du[:, 3] * du[:, 3]
     # peaks of monotone maps are the maps of the extreme arguments (arccos falls, arcsin rises):
     # one inverse trigonometric function per metric instead of one per sample
-    tilt = np.arccos(np.clip(np.min(np.cos(roll) * np.cos(pitch)), -1.0, 1.0)) if t.size else np.zeros(0)
-    pole = np.arcsin(np.clip(np.max(np.hypot(a, b)) / L, 0.0, 1.0)) if t.size else np.zeros(0)
-    pole_axis = np.arcsin(np.clip(np.maximum(_peak(a), _peak(b)) / L, 0.0, 1.0)) if t.size else np.zeros(0)
-    pos = x[:, [IDX["x"], IDX["y"], IDX["z"]]]
-    err = pos - result.reference
-    err_norm = np.linalg.norm(err, axis=1)
-    win = t >= config.simulation.window_start - 1e-12
-    nan = math.nan
-    w_err = err_norm[win]
+    if n:
+        tilt = math.acos(min(max(float(np.min(np.cos(roll) * np.cos(pitch))), -1.0), 1.0))
+        pole = math.asin(min(max(float(np.sqrt(np.max(a * a + b * b))) / L, 0.0), 1.0))
+        pole_axis = math.asin(min(max(max(_peak(a), _peak(b)) / L, 0.0), 1.0))
+    else:
+        tilt = pole = pole_axis = nan
     fields = dict(
         status=result.status,
         end_time_s=float(result.end_time),
         max_abs_roll_deg=math.degrees(_peak(roll)),
         max_abs_pitch_deg=math.degrees(_peak(pitch)),
         max_abs_yaw_deg=math.degrees(_peak(x[:, IDX["yaw"]])),
-        max_tilt_deg=math.degrees(_peak(tilt)),
-        max_pole_tilt_deg=math.degrees(_peak(pole)),
-        max_pole_axis_deg=math.degrees(_peak(pole_axis)),
-        max_thrust_N=float(np.max(result.inputs[:, 0])) if t.size else nan,
-        min_thrust_N=float(np.min(result.inputs[:, 0])) if t.size else nan,
-        max_abs_torque_Nm=_peak(result.inputs[:, 1:]),
-        control_energy=_trapz(np.sum(result.du**2, axis=1), t),
-        rms_position_error_m=float(np.sqrt(np.mean(w_err**2))) if w_err.size else nan,
+        max_tilt_deg=math.degrees(tilt),
+        max_pole_tilt_deg=math.degrees(pole),
+        max_pole_axis_deg=math.degrees(pole_axis),
+        max_thrust_N=float(np.max(u[:, 0])) if n else nan,
+        min_thrust_N=float(np.min(u[:, 0])) if n else nan,
+        max_abs_torque_Nm=max(_peak(u[:, 1]), _peak(u[:, 2]), _peak(u[:, 3])),
+        control_energy=_trapz(du2, t),
+        rms_position_error_m=float(np.sqrt(np.mean(w_err * w_err))) if w_err.size else nan,
         max_position_error_m=float(np.max(w_err)) if w_err.size else nan,
-        max_abs_z_error_m=_peak(err[win, 2]) if w_err.size else nan,
+        max_abs_z_error_m=_peak(err[2][w]) if w_err.size else nan,
     )
-    ref = config.reference
-    if isinstance(ref, CircleReference):
-        cx, cy = ref.center
-        dx, dy = pos[win, 0] - cx, pos[win, 1] - cy
-        rx, ry = result.reference[win, 0] - cx, result.reference[win, 1] - cy
+    reference = config.reference
+    if isinstance(reference, CircleReference):
+        cx, cy = reference.center
+        dx, dy = x[w, IDX["x"]] - cx, x[w, IDX["y"]] - cy
+        rx, ry = ref[w, 0] - cx, ref[w, 1] - cy
         radius = np.hypot(dx, dy)
-        lag = np.arctan2(rx, ry) - np.arctan2(dx, dy)  # rad, the reference's angle ahead of the drone's
+        # phase lag: the reference's angle ahead of the drone's, atan2(rx, ry) - atan2(dx, dy), as the
+        # unit vector e^{j theta_ref} e^{-j theta_drone} (no angle per sample), then its circular mean
+        cr, sr = _unit(ry, rx, np.hypot(rx, ry))
+        cd, sd = _unit(dy, dx, radius)
         mean_r = float(np.mean(radius)) if radius.size else nan
         fields.update(
             mean_radius_m=mean_r,
-            radius_error_pct=100.0 * (mean_r - ref.radius) / ref.radius,
-            phase_lag_deg=circular_mean_deg(lag),
+            radius_error_pct=100.0 * (mean_r - reference.radius) / reference.radius,
+            phase_lag_deg=(_mean_direction_deg(float(np.mean(cr * cd + sr * sd)), float(np.mean(sr * cd - cr * sd)))
+                           if radius.size else nan),
         )
-    elif isinstance(ref, SetpointReference):
-        target = np.asarray(ref.position)
-        step = target - pos[0]
+    elif isinstance(reference, SetpointReference):
+        target = np.asarray(reference.position)
+        pos0 = x[0, [IDX["x"], IDX["y"], IDX["z"]]] if n else np.full(3, nan)
+        step = target - pos0
         d0 = float(np.linalg.norm(step))
         outside = np.nonzero(err_norm > SETTLING_FRACTION * d0)[0]
         if not outside.size:
             settle = 0.0
-        elif outside[-1] == t.size - 1:
+        elif outside[-1] == n - 1:
             settle = nan  # still outside the band at the end: it never settled
         else:
             settle = float(t[outside[-1]])
         over = [
-            100.0 * max(0.0, float(np.max((pos[:, k] - target[k]) * np.sign(step[k])))) / abs(step[k])
-            for k in range(3) if abs(step[k]) > 1e-12
+            100.0 * max(0.0, float(np.max((x[:, IDX[name]] - target[k]) * np.sign(step[k])))) / abs(step[k])
+            for k, name in enumerate("xyz") if abs(step[k]) > 1e-12
         ]
         reached = bool(w_err.size)  # a run that stopped before the window has no set-point metrics
         fields.update(
@@ -184,13 +211,13 @@ def _metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
         f_min, f_max = result.rotor_bounds
         cmd = result.rotor_command
         at_bound = np.any((cmd <= f_min) | (cmd >= f_max), axis=1)
-        fields["max_rotor_thrust_N"] = float(np.max(result.rotor_thrust)) if t.size else nan
-        fields["saturation_fraction"] = float(np.mean(at_bound)) if t.size else nan
+        fields["max_rotor_thrust_N"] = float(np.max(result.rotor_thrust)) if n else nan
+        fields["saturation_fraction"] = float(np.mean(at_bound)) if n else nan
     if result.disturbed:
         fields["max_disturbance_force_N"] = _peak(np.linalg.norm(result.disturbance_force, axis=1))
     if result.estimates is not None:
         fields["observer_rms_error"] = {
-            name: (float(np.sqrt(np.mean((result.estimates[win, k] - x[win, IDX[name]]) ** 2)))
+            name: (float(np.sqrt(np.mean((result.estimates[w, k] - x[w, IDX[name]]) ** 2)))
                    if w_err.size else nan)
             for k, name in enumerate(OBSERVED)
         }
