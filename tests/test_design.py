@@ -21,6 +21,7 @@ from poledrone.config.schema import (
 )
 from poledrone.control.design import (
     DesignError,
+    analyse_plant,
     augment,
     check_lqr_assumptions,
     design,
@@ -100,6 +101,18 @@ def test_scalar_cross_term_lqr():
 
 
 # --------------------------------------------------------------------------- default FS-LQR
+def test_a_shared_plant_analysis_gives_the_same_design(fslqr):
+    """design(plant=analyse_plant(...)) is design() exactly; another plant's analysis is refused."""
+    config = cfg()
+    shared = design(config, plant=analyse_plant(config.model_plant.params()))
+    for name in ("A_a", "B_a", "Q_a", "R_a", "N_a", "K", "closed_loop_poles"):
+        np.testing.assert_array_equal(getattr(shared, name), getattr(fslqr, name), err_msg=name)
+    assert shared.controllability_plant == fslqr.controllability_plant
+    other = analyse_plant(cfg(plant={"mass": 0.6}).model_plant.params())
+    with pytest.raises(ValueError, match="another plant"):
+        design(config, plant=other)
+
+
 def test_fslqr_shapes_and_names(fslqr):
     assert fslqr.kind == "fslqr"
     assert fslqr.K.shape == (4, 25)

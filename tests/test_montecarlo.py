@@ -177,7 +177,7 @@ def test_points_that_differ_only_in_the_flown_plant_share_one_design(monkeypatch
 
     calls = []
     real = design_module.design
-    monkeypatch.setattr(design_module, "design", lambda config: calls.append(1) or real(config))
+    monkeypatch.setattr(design_module, "design", lambda config, **kw: calls.append(1) or real(config, **kw))
     config = short({"design_plant": {"mass": 0.5}}, duration=0.1)
     out = run_sweep(config, options=SweepOptions(grid=("plant.mass=uniform(0.45, 0.55, 6)",), out=tmp_path, workers=1,
                                                  batch_size=6), reporter=Quiet())

@@ -26,7 +26,7 @@ from scipy.linalg import solve_continuous_are
 from ..model.analysis import RankReport, controllability, observability, unreachable_unstable_modes
 from ..model.names import INPUT_NAMES, STATE_NAMES
 from ..config.schema import ExperimentConfig, FSLQRConfig, LQRConfig
-from ..model.plant import LinearModel, linearize
+from ..model.plant import LinearModel, PlantParams, linearize
 from .placement import place
 from .shaping import FilterBank, filter_bank
 
@@ -328,14 +328,44 @@ def _check_finite(**matrices: np.ndarray) -> None:
                               "precision (weights enter the cost squared; keep them below about 1e150)")
 
 
-def design(config: ExperimentConfig) -> Design:
-    """Design the configured controller and observer on ``config.model_plant``."""
+@dataclass(frozen=True)
+class PlantAnalysis:
+    """What a design needs of the design plant alone, shared by every design on that plant.
+
+    Attributes
+    ----------
+    params : the design plant
+    linear : its hover linearization
+    controllability : of (A, B), staircase rank and PBH margin
+    """
+
+    params: PlantParams
+    linear: LinearModel
+    controllability: RankReport
+
+
+def analyse_plant(params: PlantParams) -> PlantAnalysis:
+    """Linearize the design plant at hover and test its controllability (DesignError if not finite)."""
     with _quiet_numerics("the hover linearization"):
-        linear = linearize(config.model_plant.params())
+        linear = linearize(params)
     if not (np.all(np.isfinite(linear.A)) and np.all(np.isfinite(linear.B))):
         raise DesignError("the hover linearization is not finite for these plant parameters")
+    return PlantAnalysis(params=params, linear=linear, controllability=controllability(linear.A, linear.B))
+
+
+def design(config: ExperimentConfig, *, plant: PlantAnalysis | None = None) -> Design:
+    """Design the configured controller and observer on ``config.model_plant``.
+
+    ``plant`` is :func:`analyse_plant` of that plant when the caller has it already (a sweep
+    designs many controllers on one plant); it must be of ``config.model_plant``.
+    """
+    params = config.model_plant.params()
+    if plant is None:
+        plant = analyse_plant(params)
+    elif plant.params != params:
+        raise ValueError("design(plant=...) is the analysis of another plant than config.model_plant")
+    linear, plant_report = plant.linear, plant.controllability
     ctrl = config.controller
-    plant_report = controllability(linear.A, linear.B)
     if isinstance(ctrl, FSLQRConfig):
         with _quiet_numerics("building the weight filters"):
             bank = filter_bank(state_weights=ctrl.state_weights, input_weights=ctrl.input_weights)

@@ -177,11 +177,12 @@ def run_batch(batch: Batch) -> list[Row]:
     error); only :class:`BaseException` outside :class:`Exception` (Ctrl-C, SystemExit)
     leaves the batch.
     """
-    from ..control.design import DesignError, design
+    from ..control.design import DesignError, analyse_plant, design
     from ..sim.simulate import SimulationError, prepare
 
     rows: dict[str, Row] = {}
     groups: dict[tuple, list] = {}
+    plants: dict[Any, Any] = {}  # design plant -> its analysis, shared by the designs on it
     designs: dict[str, Any] = {}  # points that differ only in the flown plant share one design
     margins: dict[str, tuple] = {}  # and its margins (--margins)
     extra: dict[str, tuple] = {}  # task id -> its design's margin cells
@@ -190,7 +191,10 @@ def run_batch(batch: Batch) -> list[Row]:
             config = validate(task.config, source=f"sweep point {task.id}")
             key = design_key(config)
             if key not in designs:
-                designs[key] = design(config)
+                params = config.model_plant.params()
+                if params not in plants:
+                    plants[params] = analyse_plant(params)
+                designs[key] = design(config, plant=plants[params])
             d = designs[key]
             if batch.margins:
                 if key not in margins:
