@@ -76,6 +76,15 @@ class SimResult:
     disturbed: bool = False
 
 
+def _columns_plus(S: np.ndarray, start: int, k: int, offset: np.ndarray) -> np.ndarray:
+    """S[:, start:start + k] + offset (k,), as a new (N, k) array, one column at a time (numpy's
+    loop over a short last axis of a strided array costs about ten times the arithmetic)."""
+    out = np.empty((S.shape[0], k))
+    for i in range(k):
+        np.add(S[:, start + i], offset[i], out=out[:, i])
+    return out
+
+
 def build_result(config: ExperimentConfig, design: Design, m: LoopMatrices, X: np.ndarray, S: np.ndarray, code: int,
                  lam: float, nsub: int, h: float, wall: float, *, unstable_step: bool) -> SimResult:
     """A :class:`SimResult` from the logged rows X (n, n_tot) and signals S (n, N_SIG)."""
@@ -88,6 +97,7 @@ def build_result(config: ExperimentConfig, design: Design, m: LoopMatrices, X: n
     r = reference_positions(config.reference, t)
     y = x + m.noise.at(t) if m.noise.channels.size else x  # noiseless: the measurements are the states
     inputs = S[:, SIG_U:SIG_U + N_U]
+    du = _columns_plus(S, SIG_U, N_U, -m.ustar)  # the same bits as inputs - ustar
     # the non-finite state is not logged: the blow-up happened one step after the last sample
     end = n * sim.dt if code == DIVERGED else (float(t[-1]) if n else 0.0)
     if code != COMPLETED and unstable_step:
@@ -112,10 +122,10 @@ def build_result(config: ExperimentConfig, design: Design, m: LoopMatrices, X: n
     rotors = isinstance(config.actuators, RotorActuators)  # an ideal lag runs the same stage, without rotors
     noisy = tuple(STATE_NAMES[i] for i in m.noise.channels)
     return SimResult(
-        time=t, states=x, inputs=inputs, du=inputs - m.ustar, reference=r, measurements=y, estimates=xh,
+        time=t, states=x, inputs=inputs, du=du, reference=r, measurements=y, estimates=xh,
         filter_states=c, filter_names=design.controller_states, status=STATUS[code], end_time=end,
         message="; ".join(notes), substeps=nsub, step=h, fastest_mode=lam, noisy_channels=noisy, wall_time=wall,
-        command=S[:, SIG_CMD:SIG_CMD + N_U] + m.ustar, delayed_command=S[:, SIG_DELAYED:SIG_DELAYED + N_U] + m.ustar,
+        command=_columns_plus(S, SIG_CMD, N_U, m.ustar), delayed_command=_columns_plus(S, SIG_DELAYED, N_U, m.ustar),
         rotor_thrust=S[:, SIG_ROTOR:SIG_ROTOR + N_ROTORS] if rotors else None,
         rotor_command=S[:, SIG_ROTOR_CMD:SIG_ROTOR_CMD + N_ROTORS] if rotors else None,
         rotor_bounds=(float(m.f_min), float(m.f_max)) if rotors else None,

@@ -105,7 +105,7 @@ def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None) -
     ref = reference_positions(config0.reference, np.arange(2 * nsteps * nsub + 1) * (h / 2))
     nb, n_tot = len(mats), mats[0].x0.size
     states = np.empty((nb, nsteps + 1, n_tot))  # rows past n_valid[b] are never read
-    signals = np.zeros((nb, nsteps + 1, N_SIG))
+    signals = np.empty((nb, nsteps + 1, N_SIG))  # the kernel writes every column a result reads (rotor ones with rotors)
     status = np.zeros(nb, np.int64)
     n_valid = np.zeros(nb, np.int64)
     sz = schedule(mats[0], nsub=nsub, nsteps=nsteps)
