@@ -108,6 +108,9 @@ def test_a_shared_plant_analysis_gives_the_same_design(fslqr):
     for name in ("A_a", "B_a", "Q_a", "R_a", "N_a", "K", "closed_loop_poles"):
         np.testing.assert_array_equal(getattr(shared, name), getattr(fslqr, name), err_msg=name)
     assert shared.controllability_plant == fslqr.controllability_plant
+    given = analyse_plant(config.model_plant.params())
+    assert design(config, plant=given).linear is given.linear  # the given analysis is used, not recomputed
+    assert not given.linear.A.flags.writeable  # shared by the designs on that plant: read-only
     other = analyse_plant(cfg(plant={"mass": 0.6}).model_plant.params())
     with pytest.raises(ValueError, match="another plant"):
         design(config, plant=other)

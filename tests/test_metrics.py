@@ -67,6 +67,15 @@ def test_thrust_torque_and_energy():
     assert_allclose(m.control_energy, 10.0 + 5e-4 + 4.5e-3, rtol=1e-3)
 
 
+@pytest.mark.parametrize("column", [1, 2, 3])
+def test_a_nan_torque_in_any_column_gives_a_nan_peak(column):
+    du = np.zeros((T.size, 4))
+    du[:, 1:] = 0.01
+    du[-1, column] = np.nan  # inf - inf in the last logged row of a diverged run
+    m = compute_metrics(trace(du=du), config=cfg(SETPOINT))
+    assert math.isnan(m.max_abs_torque_Nm)
+
+
 def test_circle_radius_phase_and_error():
     w, R, r, lag = 3.0, 0.5, 0.45, math.radians(10.0)
     ref = np.column_stack([R * np.sin(w * T), R * np.cos(w * T), np.ones(T.size)])

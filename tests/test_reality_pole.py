@@ -12,15 +12,19 @@ from scipy.spatial.transform import Rotation
 import poledrone.model.pole as rp
 from _thesis_rhs import rhs as frozen_rhs
 from poledrone.model.plant import PlantParams, dynamics, plant_vector
+from poledrone.sim.blocks import plant_rhs
+from poledrone.sim.kernel import _impulse_jump
 
 
-JIT = dict(cache=True, error_model="numpy")
-rhs_lanes_nb = numba.njit(**JIT)(rp.rhs_lanes)
+# the kernel's own compiled model and impulse jump (compiling the model's functions here again, with
+# other flags, would share numba's cache entries with the kernel's and could replace its build)
+rhs_lanes_nb = plant_rhs
 
 
 def rhs_coupled_nb(x, u, p, fe, out):
     """rhs_coupled through the compiled lane code (the kernel's), one lane."""
-    rhs_lanes_nb(x[:, None], u[:, None], p[:, None], fe[:, None], out[:, None], np.empty((6, 1), x.dtype), 0, 1)
+    one = np.uint64(1)
+    rhs_lanes_nb(x[:, None], u[:, None], p[:, None], fe[:, None], out[:, None], np.empty((6, 1), x.dtype), one - one, one)
 
 
 IMPLS = {"python": rp.rhs_coupled, "numba": rhs_coupled_nb}
@@ -72,6 +76,14 @@ def pole_kinematics(x, length):
 
 
 # ---------------------------------------------------------------- m_p = 0: bitwise rhs
+
+
+def test_an_integer_state_is_a_real_state():
+    """dynamics of an integer-typed state (a list of ints) equals that of the same state in floats."""
+    plant = PlantParams(0.5, JXYZ, L, G)
+    x, u = [0] * 6 + [1] + [0] * 9, [5, 0, 0, 0]
+    assert_array_equal(dynamics(x, u, plant), dynamics(np.array(x, float), np.array(u, float), plant))
+    assert_allclose(dynamics(x, u, plant)[3], -5 / 0.5 * np.sin(1.0), rtol=1e-15)  # roll tilts the thrust to -y
 
 
 @pytest.mark.parametrize("impl", ["python", "numba"])
@@ -489,16 +501,16 @@ def test_lanes_are_independent_and_equal_one_lane_each_bit_for_bit():
     Uin = np.array([random_input(rng) for _ in range(nb)]).T.copy()
     F = rng.uniform(-1, 1, (3, nb))
     out = np.full((16, nb), np.nan)
-    rhs_lanes_nb(X, Uin, P, F, out, np.empty((6, nb)), np.uint64(1), np.uint64(nb))
-    assert np.isnan(out[:, 0]).all()
-    for b in range(1, nb):
+    rhs_lanes_nb(X, Uin, P, F, out, np.empty((6, nb)), np.uint64(1), np.uint64(nb - 1))
+    assert np.isnan(out[:, 0]).all() and np.isnan(out[:, -1]).all()
+    for b in range(1, nb - 1):
         assert_array_equal(out[:, b], f(X[:, b], Uin[:, b], P[:, b], F[:, b], rp.rhs_coupled), err_msg=f"lane {b}")
 
 
 @pytest.mark.parametrize("kind", ["point_mass", "uniform_rod"])
 @pytest.mark.parametrize("target", ["drone", "pole"])
 def test_kernel_impulse_jump_equals_the_linear_algebra(kind, target):
-    jump = numba.njit(**JIT)(rp.impulse_jump)
+    jump = _impulse_jump
     rng = np.random.default_rng(12)
     for m_p in (0.0, 0.05, 0.7):
         if m_p == 0.0 and target == "pole":

@@ -350,6 +350,8 @@ def analyse_plant(params: PlantParams) -> PlantAnalysis:
         linear = linearize(params)
     if not (np.all(np.isfinite(linear.A)) and np.all(np.isfinite(linear.B))):
         raise DesignError("the hover linearization is not finite for these plant parameters")
+    for shared in (linear.A, linear.B, linear.x_eq, linear.u_eq):  # shared by every design on the plant
+        shared.setflags(write=False)
     return PlantAnalysis(params=params, linear=linear, controllability=controllability(linear.A, linear.B))
 
 

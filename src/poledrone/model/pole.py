@@ -81,7 +81,7 @@ def rhs_coupled(x, u, p, f_ext, out):
     f_ext : (3,) array — external inertial force on the drone, N (e.g. wind)
     out : (16,) array — receives dx/dt
     """
-    trig = np.empty((6, 1), dtype=x.dtype)
+    trig = np.empty((6, 1), dtype=np.result_type(x.dtype, np.float64))  # an integer state has real sines
     rhs_lanes(x[:, None], u[:, None], p[:, None], f_ext[:, None], out[:, None], trig, 0, 1)
 
 

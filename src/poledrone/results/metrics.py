@@ -109,7 +109,8 @@ def _mean_direction_deg(cos_mean: float, sin_mean: float) -> float:
 
 
 def _unit(u: np.ndarray, v: np.ndarray, norm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(u, v) / norm, and (1, 0) where norm is 0: the direction atan2(v, u) gives (0 at the origin)."""
+    """(u, v) / norm, and (1, 0) (angle 0) where norm is 0, as atan2(v, u) gives for +0 (atan2 of a
+    negative zero u is +-pi; the drone exactly at the centre has no direction either way)."""
     zero = norm == 0.0
     safe = np.where(zero, 1.0, norm)
     return np.where(zero, 1.0, u / safe), v / safe
@@ -148,7 +149,7 @@ def _metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
     if n:
         tilt = math.acos(min(max(float(np.min(np.cos(roll) * np.cos(pitch))), -1.0), 1.0))
         pole = math.asin(min(max(float(np.sqrt(np.max(a * a + b * b))) / L, 0.0), 1.0))
-        pole_axis = math.asin(min(max(max(_peak(a), _peak(b)) / L, 0.0), 1.0))
+        pole_axis = math.asin(min(max(float(np.max([_peak(a), _peak(b)])) / L, 0.0), 1.0))
     else:
         tilt = pole = pole_axis = nan
     fields = dict(
@@ -162,7 +163,7 @@ def _metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
         max_pole_axis_deg=math.degrees(pole_axis),
         max_thrust_N=float(np.max(u[:, 0])) if n else nan,
         min_thrust_N=float(np.min(u[:, 0])) if n else nan,
-        max_abs_torque_Nm=max(_peak(u[:, 1]), _peak(u[:, 2]), _peak(u[:, 3])),
+        max_abs_torque_Nm=float(np.max([_peak(u[:, 1]), _peak(u[:, 2]), _peak(u[:, 3])])),  # NaN if any is
         control_energy=_trapz(du2, t),
         rms_position_error_m=float(np.sqrt(np.mean(w_err * w_err))) if w_err.size else nan,
         max_position_error_m=float(np.max(w_err)) if w_err.size else nan,
