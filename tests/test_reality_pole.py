@@ -24,7 +24,8 @@ rhs_lanes_nb = plant_rhs
 def rhs_coupled_nb(x, u, p, fe, out):
     """rhs_coupled through the compiled lane code (the kernel's), one lane."""
     one = np.uint64(1)
-    rhs_lanes_nb(x[:, None], u[:, None], p[:, None], fe[:, None], out[:, None], np.empty((6, 1), x.dtype), one - one, one)
+    trig = np.empty((rp.N_TRIG, 1), x.dtype)
+    rhs_lanes_nb(x[:, None], u[:, None], p[:, None], fe[:, None], out[:, None], trig, one - one, one)
 
 
 IMPLS = {"python": rp.rhs_coupled, "numba": rhs_coupled_nb}
@@ -501,7 +502,7 @@ def test_lanes_are_independent_and_equal_one_lane_each_bit_for_bit():
     Uin = np.array([random_input(rng) for _ in range(nb)]).T.copy()
     F = rng.uniform(-1, 1, (3, nb))
     out = np.full((16, nb), np.nan)
-    rhs_lanes_nb(X, Uin, P, F, out, np.empty((6, nb)), np.uint64(1), np.uint64(nb - 1))
+    rhs_lanes_nb(X, Uin, P, F, out, np.empty((rp.N_TRIG, nb)), np.uint64(1), np.uint64(nb - 1))
     assert np.isnan(out[:, 0]).all() and np.isnan(out[:, -1]).all()
     for b in range(1, nb - 1):
         assert_array_equal(out[:, b], f(X[:, b], Uin[:, b], P[:, b], F[:, b], rp.rhs_coupled), err_msg=f"lane {b}")

@@ -66,6 +66,7 @@ import numpy as np
 PARAM_NAMES = ("m", "Jx", "Jy", "Jz", "L", "g", "m_p", "l_c", "I_p")
 PARAM_UNITS = ("kg", "kg m^2", "kg m^2", "kg m^2", "m", "m/s^2", "kg", "m", "kg m^2")
 N_PARAMS = 9
+N_TRIG = 6  #: rows of :func:`rhs_lanes`'s scratch: cos and sin of roll, pitch, yaw
 
 
 def rhs_coupled(x, u, p, f_ext, out):
@@ -81,7 +82,7 @@ def rhs_coupled(x, u, p, f_ext, out):
     f_ext : (3,) array — external inertial force on the drone, N (e.g. wind)
     out : (16,) array — receives dx/dt
     """
-    trig = np.empty((6, 1), dtype=np.result_type(x.dtype, np.float64))  # an integer state has real sines
+    trig = np.empty((N_TRIG, 1), dtype=np.result_type(x.dtype, np.float64))  # an integer state has real sines
     rhs_lanes(x[:, None], u[:, None], p[:, None], f_ext[:, None], out[:, None], trig, 0, 1)
 
 
@@ -101,7 +102,7 @@ def rhs_lanes(x, u, p, f_ext, out, trig, b0, b1):
     p : (9, nb) array — parameters (see :func:`rhs_coupled`)
     f_ext : (3, nb) array — external force on the drone, N
     out : (>= 16, nb) array — receives dx/dt in rows 0..15
-    trig : (6, nb) array, x's dtype — scratch: cos and sin of roll, pitch, yaw
+    trig : (N_TRIG, nb) array, at least float64 — scratch: cos and sin of roll, pitch, yaw
     b0, b1 : lanes b0 <= b < b1 (a compiled caller passes unsigned integers)
     """
     for b in range(b0, b1):
@@ -140,9 +141,11 @@ def rhs_lanes(x, u, p, f_ext, out, trig, b0, b1):
         out[14, b] = vb
 
         # massless pole: the thesis's 3D model verbatim, wind added to the drone's acceleration
-        acc_x = thrust / m * (cphi * sth * cpsi + sphi * spsi) + f_ext[0, b] / m
-        acc_y = thrust / m * (cphi * sth * spsi - sphi * cpsi) + f_ext[1, b] / m
-        acc_z = thrust / m * (cphi * cth) + f_ext[2, b] / m - g
+        # the thrust's direction R e3 in the inertial frame (both branches)
+        ex, ey, ez = cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth
+        acc_x = thrust / m * ex + f_ext[0, b] / m
+        acc_y = thrust / m * ey + f_ext[1, b] / m
+        acc_z = thrust / m * ez + f_ext[2, b] / m - g
         gz0 = acc_z + g
         r1_0 = a * zeta * gz0 - acc_x * zeta2 - a * s2
         r2_0 = bb * zeta * gz0 - acc_y * zeta2 - bb * s2
@@ -151,9 +154,9 @@ def rhs_lanes(x, u, p, f_ext, out, trig, b0, b1):
         # m_p = 0 it is not chosen, and its divisors are replaced by 1 so that it stays finite
         massless = m_p == 0.0
         mt = m + m_p
-        fx = thrust * (cphi * sth * cpsi + sphi * spsi) + f_ext[0, b]
-        fy = thrust * (cphi * sth * spsi - sphi * cpsi) + f_ext[1, b]
-        fz = thrust * (cphi * cth) + f_ext[2, b]
+        fx = thrust * ex + f_ext[0, b]
+        fy = thrust * ey + f_ext[1, b]
+        fz = thrust * ez + f_ext[2, b]
         den = (i_p / (1.0 if massless else m_p)) * mt - m_p * l_c * l_c
         w = l_c * length / (1.0 if massless else den)
         gx = w * fx

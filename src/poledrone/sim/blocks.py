@@ -29,7 +29,7 @@ from collections import namedtuple
 import numba
 import numpy as np
 
-from ..model.pole import N_PARAMS, rhs_lanes
+from ..model.pole import N_PARAMS, N_TRIG, rhs_lanes
 from .layout import (
     ACT_IDEAL, N_FORCE, N_OBS, N_PLANT, N_ROTORS, N_U, OBS_INPUTS, P_A, R_CMD, R_DELAYED, R_F, R_F_CMD, R_HELD,
     R_NOISE, R_U, R_V, R_Y, REF_ROWS, SIG_CMD, SIG_DELAYED, SIG_FORCE, SIG_ROTOR, SIG_ROTOR_CMD, SIG_U,
@@ -73,7 +73,7 @@ state counts, actuator kind (layout.ACT_*)."""
 Work = namedtuple("Work", "R buf K Ksum S trig impulse")
 """The scratch of an integration, allocated by :func:`work` (in Python: the compiled code allocates
 nothing): R the signal registers (layout.R_*; v and z after R_V), buf (max(delay, 1), 4, nb) the
-latency buffer, K, Ksum, S (n_tot, nb) RK4's slope, weighted sum and stage state, trig (6, nb) the
+latency buffer, K, Ksum, S (n_tot, nb) RK4's slope, weighted sum and stage state, trig (N_TRIG, nb) the
 plant's cosines and sines, impulse a tuple of one lane's scratch for an impulse: state (16,),
 parameters (9,), velocity jump (5,) and linear system (5, 6)."""
 
@@ -84,7 +84,7 @@ def work(*, sz: "Schedule", n_tot: int, nb: int) -> Work:
     nc, no = sz.n_ctrl, sz.n_obs
     return Work(R=z((R_V + (nc + N_PLANT + 2 * no) + (nc + N_U + no), nb)),
                 buf=z((max(sz.delay_stages, 1), N_U, nb)), K=z((n_tot, nb)), Ksum=z((n_tot, nb)), S=z((n_tot, nb)),
-                trig=z((6, nb)), impulse=(z(N_PLANT), z(N_PARAMS), z(5), z((5, 6))))
+                trig=z((N_TRIG, nb)), impulse=(z(N_PLANT), z(N_PARAMS), z(5), z((5, 6))))
 
 
 # --------------------------------------------------------------------------- sensors
