@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 from conftest import CONFIGS, ROOT
 from poledrone.cli import app
-from poledrone.sim import numba_cache
+from poledrone.sim import numba_cache, opt_level
 from poledrone.sim.numba_cache import COMPILE_MESSAGE, cache_dir, compile_announcer, use_writable_cache
 
 
@@ -118,6 +118,62 @@ def test_run_reproduce_and_sweep_turn_the_notice_on(monkeypatch, tmp_path):
                                  "--set", "simulation.duration=0.1"])
     assert r.exit_code == 0, r.output
     assert calls == [1]
+
+
+# --------------------------------------------------------------------------- the kernels' LLVM level
+class _OptRecorder(event.Listener):
+    """Records numba.config.OPT at the start of every compilation (after the listeners before it)."""
+
+    def __init__(self):
+        self.seen = []
+
+    def on_start(self, ev):
+        self.seen.append((ev.data["dispatcher"].py_func.__module__, int(numba.config.OPT)))
+
+    def on_end(self, ev):
+        pass
+
+
+def _installed_level():
+    """The listener poledrone.sim.blocks registered on import (None when NUMBA_OPT is set)."""
+    from poledrone.sim import blocks
+
+    if blocks.OPT_LEVEL is None:
+        pytest.skip("NUMBA_OPT is set: the kernels keep the user's level")
+    return blocks.OPT_LEVEL
+
+
+def test_kernels_compile_at_o2_and_other_code_keeps_its_level():
+    level, before, recorder = _installed_level(), numba.config.OPT, _OptRecorder()
+    assert int(level.level) == 2 and int(before) == 3  # numba's default, outside our compilations
+    with event.install_listener("numba:compile", recorder):
+        assert numba.njit(_function_of_module("someone.else"))(1.0) == 3.0
+        assert numba.config.OPT == before
+        inner = numba.njit(_function_of_module("someone.nested"))
+
+        def outer(x):
+            return inner(x) + 1.0
+
+        outer.__module__ = "poledrone.sim.fake_outer"
+        assert numba.njit(outer)(1.0) == 4.0  # compiles inner (not ours) inside ours: it inherits -O2
+        assert numba.config.OPT == before and level.depth == 0
+    assert recorder.seen == [("someone.else", 3), ("poledrone.sim.fake_outer", 2), ("someone.nested", 2)]
+
+
+def test_the_kernels_level_is_restored_when_a_compilation_fails():
+    level, before = _installed_level(), numba.config.OPT
+
+    def bad(x):
+        return undefined_name(x)  # noqa: F821  (a typing error, raised from inside the compilation)
+
+    bad.__module__ = "poledrone.sim.fake_bad"
+    with pytest.raises(numba.core.errors.TypingError):
+        numba.njit(bad)(1.0)
+    assert numba.config.OPT == before and level.depth == 0
+
+
+def test_a_users_numba_opt_is_left_alone():
+    assert opt_level.install(environ={"NUMBA_OPT": "3"}) is None
 
 
 # --------------------------------------------------------------------------- what a command imports

@@ -30,12 +30,14 @@ import numba
 import numpy as np
 
 from ..model.pole import N_PARAMS, N_TRIG, rhs_lanes
+from . import opt_level
 from .layout import (
     ACT_IDEAL, N_FORCE, N_OBS, N_PLANT, N_ROTORS, N_U, OBS_INPUTS, P_A, R_CMD, R_DELAYED, R_F, R_F_CMD, R_HELD,
     R_NOISE, R_U, R_V, R_Y, REF_ROWS, SIG_CMD, SIG_DELAYED, SIG_FORCE, SIG_ROTOR, SIG_ROTOR_CMD, SIG_U,
 )
 
 JIT = dict(cache=True, error_model="numpy")
+OPT_LEVEL = opt_level.install()  # the kernels compile at LLVM -O2 (:mod:`poledrone.sim.opt_level`)
 # The blocks allocate nothing, so they are compiled without numba's reference counting of
 # arrays (``_nrt=False``): every array argument of a call would otherwise be counted on entry
 # and exit with atomic operations, which cost more than a block's arithmetic for a single run.
