@@ -184,6 +184,22 @@ def test_a_batch_whose_lanes_stop_at_different_steps_equals_its_single_runs(subs
             assert_array_equal(getattr(got, name), getattr(alone, name), err_msg=name)
 
 
+def test_logged_offsets_are_the_plain_differences_and_the_grid_is_shared_read_only():
+    """du, command and delayed command come from the kernel's log: du is inputs - u* to the bit
+    (a delayed, sampled loop with rotors); time and reference are read-only slices of one grid."""
+    items = [(c, design(c)) for c in (_lane(), _lane(z_max=0.3))]
+    batch = simulate_batch(items)
+    ustar = np.array([0.5 * 9.81, 0.0, 0.0, 0.0])  # short(): the thesis drone's 0.5 kg at hover
+    for r in batch:
+        assert_array_equal(r.du, r.inputs - ustar)
+        assert_array_equal(r.delayed_command[:3], np.broadcast_to(ustar, (3, 4)))  # du = 0 before the first
+        assert not (r.time.flags.writeable or r.reference.flags.writeable)
+    short_run, long_run = sorted(batch, key=lambda r: r.time.size)
+    assert short_run.time.size < long_run.time.size
+    assert np.shares_memory(short_run.reference, long_run.reference)
+    assert_array_equal(short_run.reference, long_run.reference[:short_run.time.size])
+
+
 def test_noise_is_held_over_each_rk4_step(monkeypatch):
     """The step from t_k to t_k+1 sees only sample k: changing sample j leaves the trace up to t_j unchanged."""
     import poledrone.sim.loop as loop

@@ -33,7 +33,7 @@ from ..model.pole import N_PARAMS, N_TRIG, rhs_lanes
 from . import opt_level
 from .layout import (
     ACT_IDEAL, N_FORCE, N_OBS, N_PLANT, N_ROTORS, N_U, OBS_INPUTS, P_A, R_CMD, R_DELAYED, R_F, R_F_CMD, R_HELD,
-    R_NOISE, R_U, R_V, R_Y, REF_ROWS, SIG_CMD, SIG_DELAYED, SIG_FORCE, SIG_ROTOR, SIG_ROTOR_CMD, SIG_U,
+    R_NOISE, R_U, R_V, R_Y, REF_ROWS, SIG_CMD, SIG_DELAYED, SIG_DU, SIG_FORCE, SIG_ROTOR, SIG_ROTOR_CMD, SIG_U,
 )
 
 JIT = dict(cache=True, error_model="numpy")
@@ -302,13 +302,15 @@ def evaluate(X, ref, ref_row, force, force_row, stage, sample_now, P, ctl: Contr
 
 
 @numba.njit(**BLOCK)
-def log_signals(R, src, force, force_row, actuator, signals, row, b):
+def log_signals(R, src, ustar, force, force_row, actuator, signals, row, b):
     """The applied signals of lane b into signals[b, row] (layout.SIG_*); src: R's row of the
-    command that reached the actuators."""
+    command that reached the actuators; ustar (4, nb) the hover feed-forward the commands are
+    offset by (logged here, so a result's arrays are views of the log)."""
     for r in range(N_U):
-        signals[b, row, SIG_CMD + r] = R[R_CMD + r, b]
-        signals[b, row, SIG_DELAYED + r] = R[src + r, b]
+        signals[b, row, SIG_CMD + r] = ustar[r, b] + R[R_CMD + r, b]
+        signals[b, row, SIG_DELAYED + r] = ustar[r, b] + R[src + r, b]
         signals[b, row, SIG_U + r] = R[R_U + r, b]
+        signals[b, row, SIG_DU + r] = R[R_U + r, b] - ustar[r, b]
     if actuator != ACT_IDEAL:
         for i in range(N_ROTORS):
             signals[b, row, SIG_ROTOR + i] = R[R_F + i, b]

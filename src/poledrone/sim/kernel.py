@@ -149,7 +149,7 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: No
                     for b in range(nb):  # row of a lane that ended here (it is still at that row's state)
                         ended = status[b] != RUNNING and status[b] != DIVERGED and n_valid[b] == step + 1
                         if status[b] == RUNNING or ended:
-                            log_signals(R, src, D.force, frow, sz.actuator, signals, step, b)
+                            log_signals(R, src, C.ustar, D.force, frow, sz.actuator, signals, step, b)
                         if ended:
                             for i in range(nt):
                                 slope[i, b] = K[i, b]

@@ -28,10 +28,11 @@ OBS_INPUTS = (P_ROLL, P_PITCH, P_A, P_B)
 REF_ROWS = (P_X, P_Y, P_Z)  # rows of the error that subtract the position reference
 
 # logged signals, one row per logged instant (columns of the kernel's signal log)
-SIG_CMD = 0                        # controller output du (4): held between samples with a sample time
-SIG_DELAYED = SIG_CMD + N_U        # du after the latency buffer (4): what reaches the actuators
+SIG_CMD = 0                        # controller command u* + du (4): held between samples with a sample time
+SIG_DELAYED = SIG_CMD + N_U        # the command after the latency buffer, u* + du (4): what reaches the actuators
 SIG_U = SIG_DELAYED + N_U          # thrust and torques the plant receives (4), N, N m
-SIG_ROTOR = SIG_U + N_U            # rotor thrusts delivered (4), N
+SIG_DU = SIG_U + N_U               # those minus the hover feed-forward u* (4)
+SIG_ROTOR = SIG_DU + N_U           # rotor thrusts delivered (4), N
 SIG_ROTOR_CMD = SIG_ROTOR + N_ROTORS  # rotor commands from the mixer, before saturation (4), N
 SIG_FORCE = SIG_ROTOR_CMD + N_ROTORS  # disturbance force on the drone (3), N
 N_SIG = SIG_FORCE + N_FORCE

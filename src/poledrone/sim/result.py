@@ -10,7 +10,7 @@ from ..config.schema import ExperimentConfig, RotorActuators
 from ..control.design import Design
 from ..model.names import N_STATES, STATE_NAMES
 from .layout import (
-    COMPLETED, DIVERGED, N_FORCE, N_ROTORS, N_U, POLE_DROPPED, SIG_CMD, SIG_DELAYED, SIG_FORCE,
+    COMPLETED, DIVERGED, N_FORCE, N_ROTORS, N_U, POLE_DROPPED, SIG_CMD, SIG_DELAYED, SIG_DU, SIG_FORCE,
     SIG_ROTOR, SIG_ROTOR_CMD, SIG_U, STATUS,
 )
 from .loop import STABILITY_LIMIT, LoopMatrices
@@ -22,6 +22,9 @@ ESTIMATE_NAMES = ("a_hat", "va_hat", "b_hat", "vb_hat")
 @dataclass(frozen=True)
 class SimResult:
     """One run's traces, time first.
+
+    The arrays are views of the batch's logs: ``time`` and ``reference`` are read-only and
+    shared by the results of a batch; copy an array before changing it.
 
     Attributes
     ----------
@@ -76,28 +79,30 @@ class SimResult:
     disturbed: bool = False
 
 
-def _columns_plus(S: np.ndarray, start: int, k: int, offset: np.ndarray) -> np.ndarray:
-    """S[:, start:start + k] + offset (k,), as a new (N, k) array, one column at a time (numpy's
-    loop over a short last axis of a strided array costs about ten times the arithmetic)."""
-    out = np.empty((S.shape[0], k))
-    for i in range(k):
-        np.add(S[:, start + i], offset[i], out=out[:, i])
-    return out
+def log_grid(config: ExperimentConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The logged instants of a run, (n_steps + 1,) s, and the position reference at them,
+    (n_steps + 1, 3) m; read-only, shared by the results of a batch (they slice it)."""
+    t = np.arange(config.simulation.n_steps + 1) * config.simulation.dt
+    r = reference_positions(config.reference, t)
+    t.setflags(write=False)
+    r.setflags(write=False)
+    return t, r
 
 
 def build_result(config: ExperimentConfig, design: Design, m: LoopMatrices, X: np.ndarray, S: np.ndarray, code: int,
-                 lam: float, nsub: int, h: float, wall: float, *, unstable_step: bool) -> SimResult:
-    """A :class:`SimResult` from the logged rows X (n, n_tot) and signals S (n, N_SIG)."""
+                 lam: float, nsub: int, h: float, wall: float, *, unstable_step: bool,
+                 grid: tuple[np.ndarray, np.ndarray]) -> SimResult:
+    """A :class:`SimResult` from the logged rows X (n, n_tot) and signals S (n, N_SIG); ``grid`` is
+    :func:`log_grid` of the run's config (its first n rows are the run's)."""
     sim = config.simulation
     n = X.shape[0]
-    t = np.arange(n) * sim.dt
+    t, r = grid[0][:n], grid[1][:n]
     nc = m.n_ctrl
     x, c = X[:, :N_STATES], X[:, N_STATES:N_STATES + nc]
     xh = X[:, N_STATES + nc:N_STATES + nc + m.n_obs] if m.n_obs else None
-    r = reference_positions(config.reference, t)
     y = x + m.noise.at(t) if m.noise.channels.size else x  # noiseless: the measurements are the states
     inputs = S[:, SIG_U:SIG_U + N_U]
-    du = _columns_plus(S, SIG_U, N_U, -m.ustar)  # the same bits as inputs - ustar
+    du = S[:, SIG_DU:SIG_DU + N_U]  # inputs - u*, computed as the kernel logged them
     # the non-finite state is not logged: the blow-up happened one step after the last sample
     end = n * sim.dt if code == DIVERGED else (float(t[-1]) if n else 0.0)
     if code != COMPLETED and unstable_step:
@@ -125,7 +130,7 @@ def build_result(config: ExperimentConfig, design: Design, m: LoopMatrices, X: n
         time=t, states=x, inputs=inputs, du=du, reference=r, measurements=y, estimates=xh,
         filter_states=c, filter_names=design.controller_states, status=STATUS[code], end_time=end,
         message="; ".join(notes), substeps=nsub, step=h, fastest_mode=lam, noisy_channels=noisy, wall_time=wall,
-        command=_columns_plus(S, SIG_CMD, N_U, m.ustar), delayed_command=_columns_plus(S, SIG_DELAYED, N_U, m.ustar),
+        command=S[:, SIG_CMD:SIG_CMD + N_U], delayed_command=S[:, SIG_DELAYED:SIG_DELAYED + N_U],
         rotor_thrust=S[:, SIG_ROTOR:SIG_ROTOR + N_ROTORS] if rotors else None,
         rotor_command=S[:, SIG_ROTOR_CMD:SIG_ROTOR_CMD + N_ROTORS] if rotors else None,
         rotor_bounds=(float(m.f_min), float(m.f_max)) if rotors else None,

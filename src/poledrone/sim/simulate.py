@@ -33,7 +33,7 @@ from .loop import (
     lanes, loop_matrices, schedule, substeps_for,
 )
 from .references import reference_positions
-from .result import ESTIMATE_NAMES, SimResult, build_result
+from .result import ESTIMATE_NAMES, SimResult, build_result, log_grid
 
 __all__ = ["ESTIMATE_NAMES", "MAX_SUBSTEPS", "STABILITY_LIMIT", "LoopMatrices", "PreparedRun", "SimResult",
            "SimulationError", "closed_loop_derivative", "fastest_mode", "loop_matrices", "prepare", "simulate",
@@ -112,9 +112,10 @@ def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None) -
     kernel.integrate(ref=ref, dt=dt, sz=sz, w=work(sz=sz, n_tot=n_tot, nb=nb), states=states, signals=signals,
                      status=status, n_valid=n_valid, slope=np.empty((n_tot, nb)), **lanes(mats))
     wall = (_time.perf_counter() - t0) / nb
+    grid = log_grid(config0)  # equal for the batch: equal reference, dt and duration
     return [
         build_result(r.config, r.design, r.loop, states[b, : n_valid[b]], signals[b, : n_valid[b]], int(status[b]),
-                     r.fastest_mode, nsub, h, wall, unstable_step=nsub < r.substeps)
+                     r.fastest_mode, nsub, h, wall, unstable_step=nsub < r.substeps, grid=grid)
         for b, r in enumerate(runs)
     ]
 
