@@ -8,6 +8,7 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.linalg import block_diag
 
+from conftest import CONFIGS
 from poledrone.model.analysis import (
     RankReport,
     controllability,
@@ -18,7 +19,7 @@ from poledrone.model.analysis import (
 )
 from poledrone.config.schema import PlantConfig
 from poledrone.control.design import design
-from poledrone.config.loader import config_from_dict
+from poledrone.config.loader import config_from_dict, load_config
 from poledrone.model.plant import linearize
 
 
@@ -149,6 +150,15 @@ def test_fslqr_augmented_pair_controllable_despite_ctrb_trap(fslqr):
     # the design reports the same
     assert fslqr.controllability_augmented.rank == 25
     assert fslqr.controllability_plant.rank == 16
+
+
+def test_the_augmented_report_is_computed_when_first_read():
+    d = design(load_config(CONFIGS / "circle.yaml"))
+    assert "controllability_augmented" not in vars(d)  # a sweep's design never pays for it
+    want = controllability(d.A_a, d.B_a)
+    assert d.controllability_augmented == want and "controllability_augmented" in vars(d)
+    lqr = design(load_config(CONFIGS / "lqr_circle.yaml"))
+    assert lqr.controllability_augmented is lqr.controllability_plant
 
 
 def test_fslqr_augmented_with_uncontrollable_extra_state(fslqr):

@@ -17,6 +17,7 @@ from __future__ import annotations
 import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import cached_property
 
 from itertools import permutations
 
@@ -92,6 +93,9 @@ class Design:
     K : (4, n_a) gain, du = -K [e; z_q; z_r]
     closed_loop_poles : (n_a,) complex, eig(A_a - B_a K), slowest first
     augmented_states : (n_a,) names
+    controllability_plant : of the plant's (A, B)
+    controllability_augmented : of (A_a, B_a) (the plant's for plain LQR): computed when first
+        read, since a sweep's points never read it (about a sixth of a design's time)
     """
 
     kind: str
@@ -105,9 +109,13 @@ class Design:
     closed_loop_poles: np.ndarray
     augmented_states: tuple[str, ...]
     controllability_plant: RankReport
-    controllability_augmented: RankReport
     bank: FilterBank | None
     observer: ObserverDesign | None
+
+    @cached_property
+    def controllability_augmented(self) -> RankReport:
+        """Staircase rank and PBH margin of (A_a, B_a); the plant's report for plain LQR."""
+        return self.controllability_plant if self.bank is None else controllability(self.A_a, self.B_a)
 
     @property
     def controller_states(self) -> tuple[str, ...]:
@@ -374,7 +382,6 @@ def design(config: ExperimentConfig, *, plant: PlantAnalysis | None = None) -> D
             A_a, B_a, Q_a, R_a, N_a = augment(linear, bank)
         names = STATE_NAMES + bank.q_names + bank.r_names
         _check_finite(A_a=A_a, B_a=B_a, Q_a=Q_a, R_a=R_a, N_a=N_a)
-        aug_report = controllability(A_a, B_a)
     elif isinstance(ctrl, LQRConfig):
         bank = None
         A_a, B_a = linear.A, linear.B
@@ -382,7 +389,6 @@ def design(config: ExperimentConfig, *, plant: PlantAnalysis | None = None) -> D
         R_a = np.diag([ctrl.r[u] for u in INPUT_NAMES])
         N_a = np.zeros(B_a.shape)
         names = STATE_NAMES
-        aug_report = plant_report
     else:  # pragma: no cover - the config union has two members
         raise DesignError(f"unknown controller kind {ctrl.kind!r}")
     _check_finite(Q_a=Q_a, R_a=R_a)
@@ -391,6 +397,5 @@ def design(config: ExperimentConfig, *, plant: PlantAnalysis | None = None) -> D
     return Design(
         kind=ctrl.kind, linear=linear, A_a=A_a, B_a=B_a, Q_a=Q_a, R_a=R_a, N_a=N_a, K=K,
         closed_loop_poles=sort_slowest_first(np.linalg.eigvals(A_a - B_a @ K)),
-        augmented_states=names, controllability_plant=plant_report,
-        controllability_augmented=aug_report, bank=bank, observer=observer,
+        augmented_states=names, controllability_plant=plant_report, bank=bank, observer=observer,
     )

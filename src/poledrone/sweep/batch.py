@@ -30,7 +30,7 @@ from ..config.schema import ExperimentConfig, SimulationConfig
 from ..config.loader import resolved_dict, validate
 from ..results.table import DESIGN_FAILED, SIMULATION_FAILED, Row
 
-MAX_BATCH = 16
+MAX_BATCH = 32  # points per batch: 32 lanes measured 10-20 % faster per run than 16, 64 slower (caches)
 
 
 @dataclass(frozen=True)
