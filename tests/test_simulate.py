@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 
 import numpy as np
@@ -198,6 +199,19 @@ def test_logged_offsets_are_the_plain_differences_and_the_grid_is_shared_read_on
     assert short_run.time.size < long_run.time.size
     assert np.shares_memory(short_run.reference, long_run.reference)
     assert_array_equal(short_run.reference, long_run.reference[:short_run.time.size])
+
+
+def test_runs_without_pushes_use_a_kernel_compiled_without_the_impulse_code():
+    from numba import types
+
+    from poledrone.sim import kernel
+
+    plain, pushed = short({}, duration=0.2), _lane(push=(0.01, 0.2))
+    simulate(plain, design(plain))
+    simulate(pushed, design(pushed))
+    at = list(inspect.signature(kernel.integrate.py_func).parameters).index("pushes")
+    kinds = {type(sig[at]) for sig in kernel.integrate.signatures}
+    assert types.NoneType in kinds and types.Array in kinds
 
 
 def test_noise_is_held_over_each_rk4_step(monkeypatch):

@@ -59,8 +59,6 @@ y_obs (n_obs)], rows [dc/dt or c+ (n_c); du (4); dxh/dt or xh+ (n_obs)]; vals (n
 observer_feedback (nb,) bool."""
 Actuators = namedtuple("Actuators", "mix unmix f_min f_max tau")
 """mix (4, 4, nb) rotor thrusts -> (T, tau); unmix its inverse; f_min, f_max (nb,) N; tau (nb,) s."""
-Disturbances = namedtuple("Disturbances", "force pushes")
-"""force (rows, 3, nb) N, row min(step, rows - 1) held over a step; pushes (nb, n, 5) layout.PUSH_*."""
 Noise = namedtuple("Noise", "values channels sample_times")
 """values (S, K, nb) held samples; channels (K,) state indices; sample_times (K,) s."""
 Limits = namedtuple("Limits", "pole_lim2 lo hi")

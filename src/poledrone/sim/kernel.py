@@ -24,7 +24,7 @@ import numpy as np
 
 from ..model.pole import impulse_jump
 from .blocks import (  # noqa: F401  (the named tuples are the kernel's argument types)
-    BLOCK, Actuators, Controller, Disturbances, Limits, Noise, Schedule, Work, evaluate, log_signals, noise_at,
+    BLOCK, Actuators, Controller, Limits, Noise, Schedule, Work, evaluate, log_signals, noise_at,
     step_filters,
 )
 from .layout import (
@@ -92,7 +92,7 @@ def check_lanes(X, step, lim: Limits, status, n_valid):
 
 
 @numba.njit(**BLOCK)
-def integrate(X, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: Noise, L: Limits, sz: Schedule,
+def integrate(X, ref, dt, P, C: Controller, A: Actuators, force, pushes, N: Noise, L: Limits, sz: Schedule,
               w: Work, states, signals, status, n_valid, slope):
     """RK4 over a batch of lanes.
 
@@ -101,7 +101,11 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: No
     X : (n_tot, nb) initial states, integrated in place; ref : (2 nsteps nsub + 1, 3) reference at every
         half substep, m
     dt : logged step, s; P : (9, nb) plant parameters
-    C, A, D, N, L : named tuples of lane arrays (see their docstrings); sz : :class:`Schedule`;
+    C, A, N, L : named tuples of lane arrays (see their docstrings); sz : :class:`Schedule`;
+    force : (rows, 3, nb) disturbance force, N, row min(step, rows - 1) held over a step
+    pushes : (nb, n, 5) impulses (layout.PUSH_*), or None when no lane has one: numba then
+        compiles this function without the impulse code (a run without pushes, the common
+        case, does not pay for its compilation)
     w : a zeroed :class:`Work` (:func:`~poledrone.sim.blocks.work`)
     states : (nb, nsteps + 1, n_tot), signals : (nb, nsteps + 1, N_SIG) — filled up to n_valid[b]
     status, n_valid : (nb,) int — layout status code, logged rows
@@ -114,11 +118,12 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: No
     R, buf, trig, impulse = w.R, w.buf, w.trig, w.impulse  # registers, latency buffer (a command per RK4 evaluation)
     K, Ksum, S = w.K, w.Ksum, w.S  # the current slope, k1 + 2 k2 + 2 k3 + k4 (summed as they come), stage state
     src = R_DELAYED if sz.delay_stages else R_CMD
-    rows = D.force.shape[0]
+    rows = force.shape[0]
     first = np.int64(0)
     for b in range(nb):
         status[b] = RUNNING
-        apply_pushes(X, first, D.pushes, P, b, impulse)
+        if pushes is not None:
+            apply_pushes(X, first, pushes, P, b, impulse)
         for i in range(nt):
             states[b, 0, i] = X[i, b]
     running = nb
@@ -141,7 +146,7 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: No
                         S[i, b] = X[i, b] if s == 0 else X[i, b] + a * K[i, b]
                 # a sample instant is the first evaluation of its step: at X, noise and reference of the instant
                 sample_now = sample_step and sub == 0 and s == 0
-                z = evaluate(S, ref, 2 * g + (s + 1) // 2, D.force, frow, STAGES * g + s, sample_now, P, C, A, sz, R, trig,
+                z = evaluate(S, ref, 2 * g + (s + 1) // 2, force, frow, STAGES * g + s, sample_now, P, C, A, sz, R, trig,
                              buf, K, first, nb)
                 if sample_now:  # the filters' next sample; the plant's slopes do not read them
                     step_filters(X, z, nc, no, R, first, nb)
@@ -149,7 +154,7 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: No
                     for b in range(nb):  # row of a lane that ended here (it is still at that row's state)
                         ended = status[b] != RUNNING and status[b] != DIVERGED and n_valid[b] == step + 1
                         if status[b] == RUNNING or ended:
-                            log_signals(R, src, C.ustar, D.force, frow, sz.actuator, signals, step, b)
+                            log_signals(R, src, C.ustar, force, frow, sz.actuator, signals, step, b)
                         if ended:
                             for i in range(nt):
                                 slope[i, b] = K[i, b]
@@ -166,9 +171,10 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, D: Disturbances, N: No
                     X[i, b] += h / 6.0 * Ksum[i, b]
         if final:
             break
-        for b in range(nb):
-            if status[b] == RUNNING:
-                apply_pushes(X, step + 1, D.pushes, P, b, impulse)
+        if pushes is not None:
+            for b in range(nb):
+                if status[b] == RUNNING:
+                    apply_pushes(X, step + 1, pushes, P, b, impulse)
         running = check_lanes(X, step, L, status, n_valid)
         for b in range(nb):
             if status[b] == RUNNING or (status[b] != DIVERGED and n_valid[b] == step + 2):

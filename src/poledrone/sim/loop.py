@@ -31,7 +31,7 @@ from . import kernel
 from .actuators import mixer
 from .blocks import work
 from .disturbances import force_schedule, push_table
-from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_PUSH_COLS, N_ROTORS, N_SIG, N_U, STAGES
+from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_ROTORS, N_SIG, N_U, STAGES
 from .noise import NoiseSchedule, noise_schedule
 
 STABILITY_LIMIT = 2.5  # |lambda| h kept below this (RK4's region reaches 2.6 in every left-half direction)
@@ -202,8 +202,8 @@ def lanes(mats: list[LoopMatrices]) -> dict:
                             observer_feedback=last("use_obs", bool)),
         A=kernel.Actuators(mix=last("mix"), unmix=last("unmix"), f_min=last("f_min"), f_max=last("f_max"),
                            tau=last("tau")),
-        D=kernel.Disturbances(force=last("force"),
-                              pushes=np.ascontiguousarray(np.stack([m.pushes for m in mats]), dtype=float)),
+        force=last("force"),
+        pushes=(np.ascontiguousarray(np.stack([m.pushes for m in mats]), dtype=float) if m0.pushes.size else None),
         N=kernel.Noise(values=np.ascontiguousarray(np.stack([m.noise.values for m in mats], axis=-1), dtype=float),
                        channels=np.ascontiguousarray(m0.noise.channels, dtype=np.int64),
                        sample_times=np.ascontiguousarray(m0.noise.sample_times, float)),
@@ -257,8 +257,8 @@ def slopes(m: LoopMatrices, X: np.ndarray, *, noise16: np.ndarray, force: np.nda
     n, k = X.shape
     a = _tiled(m, k)
     a["X"] = np.array(X, dtype=float, order="C")  # integrated in place (zero steps: unchanged)
-    a["D"] = kernel.Disturbances(force=np.ascontiguousarray(np.repeat(np.asarray(force, float)[None, :, None], k, axis=2)),
-                                 pushes=np.zeros((k, 0, N_PUSH_COLS)))
+    a["force"] = np.ascontiguousarray(np.repeat(np.asarray(force, float)[None, :, None], k, axis=2))
+    a["pushes"] = None
     a["N"] = kernel.Noise(values=np.ascontiguousarray(np.repeat(np.asarray(noise16, float)[None, :, None], k, axis=2)),
                           channels=np.arange(N_STATES, dtype=np.int64), sample_times=np.ones(N_STATES))
     sz = schedule(m, nsub=1, nsteps=0)._replace(sample_every=-1 if m.sample_every > 0 else 0)
