@@ -201,17 +201,29 @@ def test_logged_offsets_are_the_plain_differences_and_the_grid_is_shared_read_on
     assert_array_equal(short_run.reference, long_run.reference[:short_run.time.size])
 
 
-def test_runs_without_pushes_use_a_kernel_compiled_without_the_impulse_code():
+def test_runs_without_pushes_use_a_kernel_compiled_without_the_impulse_code(monkeypatch):
+    """No push in the batch: the kernel gets no push table (numba prunes the impulse code); a pushed
+    loop's stability pre-check passes an empty table, so it shares the run's specialization."""
     from numba import types
 
     from poledrone.sim import kernel
+    from poledrone.sim.layout import N_PUSH_COLS
+    from poledrone.sim.loop import fastest_mode, lanes, loop_matrices
 
     plain, pushed = short({}, duration=0.2), _lane(push=(0.01, 0.2))
+    loops = {name: loop_matrices(c, design(c)) for name, c in (("plain", plain), ("pushed", pushed))}
+    assert lanes([loops["plain"]] * 2)["pushes"] is None
+    assert lanes([loops["pushed"]] * 2)["pushes"].shape == (2, 1, N_PUSH_COLS)
+    tables, real = [], kernel.integrate
+    monkeypatch.setattr(kernel, "integrate", lambda **kw: (tables.append(kw["pushes"]), real(**kw))[1])
+    fastest_mode(loops["pushed"])
+    fastest_mode(loops["plain"])
+    assert tables[0].shape[1:] == (0, N_PUSH_COLS) and tables[1] is None
+    monkeypatch.undo()
     simulate(plain, design(plain))
     simulate(pushed, design(pushed))
     at = list(inspect.signature(kernel.integrate.py_func).parameters).index("pushes")
-    kinds = {type(sig[at]) for sig in kernel.integrate.signatures}
-    assert types.NoneType in kinds and types.Array in kinds
+    assert {type(sig[at]) for sig in kernel.integrate.signatures} >= {types.NoneType, types.Array}
 
 
 def test_noise_is_held_over_each_rk4_step(monkeypatch):

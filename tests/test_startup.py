@@ -135,11 +135,13 @@ class _OptRecorder(event.Listener):
 
 
 def _installed_level():
-    """The listener poledrone.sim.blocks registered on import (None when NUMBA_OPT is set)."""
+    """The listener poledrone.sim.blocks registered on import (None only when NUMBA_OPT is set)."""
     from poledrone.sim import blocks
 
-    if blocks.OPT_LEVEL is None:
+    if "NUMBA_OPT" in os.environ:
+        assert blocks.OPT_LEVEL is None
         pytest.skip("NUMBA_OPT is set: the kernels keep the user's level")
+    assert blocks.OPT_LEVEL is not None and opt_level.install() is blocks.OPT_LEVEL  # one per process
     return blocks.OPT_LEVEL
 
 
@@ -160,6 +162,48 @@ def test_kernels_compile_at_o2_and_other_code_keeps_its_level():
     assert recorder.seen == [("someone.else", 3), ("poledrone.sim.fake_outer", 2), ("someone.nested", 2)]
 
 
+def _pipeline_levels(monkeypatch):
+    """The optimization levels LLVM's pass pipelines are built at, as numba builds them."""
+    from numba.core import codegen
+
+    seen, real = [], codegen.CPUCodegen._pass_builder
+
+    def spy(self, **kwargs):
+        seen.append(int(kwargs.get("opt", numba.config.OPT)))
+        return real(self, **kwargs)
+
+    monkeypatch.setattr(codegen.CPUCodegen, "_pass_builder", spy)
+    return seen
+
+
+def test_llvm_builds_the_kernels_pipelines_at_o2(monkeypatch):
+    _installed_level()
+    seen = _pipeline_levels(monkeypatch)
+    numba.njit(_function_of_module("poledrone.sim.fake_llvm"))(1.0)
+    assert 2 in seen and 3 not in seen  # (0: numba's cheap inlining pass, at its own level)
+    seen.clear()
+    numba.njit(_function_of_module("someone.else_llvm"))(1.0)
+    assert 3 in seen and 2 not in seen
+
+
+def test_a_changed_environment_does_not_undo_the_level(monkeypatch):
+    """numba re-reads its environment when it changed (the compiler does it at each compilation):
+    another NUMBA_ variable set at run time leaves -O2 on; NUMBA_OPT set at run time wins."""
+    _installed_level()
+    seen = _pipeline_levels(monkeypatch)
+    monkeypatch.setenv("NUMBA_DEBUG_CACHE", "0")
+    numba.njit(_function_of_module("poledrone.sim.fake_env"))(1.0)
+    assert 2 in seen and 3 not in seen
+    seen.clear()
+    monkeypatch.setenv("NUMBA_OPT", "1")
+    numba.njit(_function_of_module("poledrone.sim.fake_env2"))(1.0)
+    assert 1 in seen and 2 not in seen and int(numba.config.OPT) == 1  # the user's level, kept after
+    monkeypatch.delenv("NUMBA_OPT")
+    monkeypatch.delenv("NUMBA_DEBUG_CACHE")
+    numba.core.config.reload_config()
+    assert int(numba.config.OPT) == 3
+
+
 def test_the_kernels_level_is_restored_when_a_compilation_fails():
     level, before = _installed_level(), numba.config.OPT
 
@@ -172,8 +216,24 @@ def test_the_kernels_level_is_restored_when_a_compilation_fails():
     assert numba.config.OPT == before and level.depth == 0
 
 
-def test_a_users_numba_opt_is_left_alone():
+def test_a_users_numba_opt_is_left_alone(monkeypatch):
     assert opt_level.install(environ={"NUMBA_OPT": "3"}) is None
+    installed = _installed_level()
+    seen = _pipeline_levels(monkeypatch)
+    event.unregister("numba:compile", installed)  # only listeners that see the user's choice
+    try:
+        for environ, want in (({"NUMBA_OPT": "3"}, 3), ({}, 2)):
+            seen.clear()
+            with event.install_listener("numba:compile", opt_level.KernelOptLevel(environ=environ)):
+                numba.njit(_function_of_module(f"poledrone.sim.fake_user{want}"))(1.0)
+            assert want in seen and ({2, 3} - {want}).isdisjoint(seen), (environ, seen)
+        seen.clear()
+        monkeypatch.setattr(numba.config, "OPT", numba.core.config._process_opt_level("1"))  # set at run time
+        with event.install_listener("numba:compile", opt_level.KernelOptLevel(environ={})):
+            numba.njit(_function_of_module("poledrone.sim.fake_user1"))(1.0)
+        assert 1 in seen and 2 not in seen
+    finally:
+        event.register("numba:compile", installed)
 
 
 # --------------------------------------------------------------------------- what a command imports

@@ -31,7 +31,7 @@ from . import kernel
 from .actuators import mixer
 from .blocks import work
 from .disturbances import force_schedule, push_table
-from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_ROTORS, N_SIG, N_U, STAGES
+from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_PUSH_COLS, N_ROTORS, N_SIG, N_U, STAGES
 from .noise import NoiseSchedule, noise_schedule
 
 STABILITY_LIMIT = 2.5  # |lambda| h kept below this (RK4's region reaches 2.6 in every left-half direction)
@@ -258,7 +258,9 @@ def slopes(m: LoopMatrices, X: np.ndarray, *, noise16: np.ndarray, force: np.nda
     a = _tiled(m, k)
     a["X"] = np.array(X, dtype=float, order="C")  # integrated in place (zero steps: unchanged)
     a["force"] = np.ascontiguousarray(np.repeat(np.asarray(force, float)[None, :, None], k, axis=2))
-    a["pushes"] = None
+    # no push is applied; a loop that has pushes keeps its push table's type, so the run and this
+    # pre-check use one compiled integrator
+    a["pushes"] = np.zeros((k, 0, N_PUSH_COLS)) if m.pushes.size else None
     a["N"] = kernel.Noise(values=np.ascontiguousarray(np.repeat(np.asarray(noise16, float)[None, :, None], k, axis=2)),
                           channels=np.arange(N_STATES, dtype=np.int64), sample_times=np.ones(N_STATES))
     sz = schedule(m, nsub=1, nsteps=0)._replace(sample_every=-1 if m.sample_every > 0 else 0)

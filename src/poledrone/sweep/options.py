@@ -26,7 +26,7 @@ class SweepOptions:
     save_traces : 'none', 'failed' (status other than completed) or 'all' HDF5 files
     rank_by : metric for the summary's ranking (checked against the plan before running)
     scheduler : ``tcp://host:port`` of a Dask scheduler; replaces the local pool
-    batch_size : points per worker call (default: up to 16, about 4 calls per worker)
+    batch_size : points per worker call (default: up to 32, about 4 calls per worker)
     seed : seed of the random axes (default: the config's ``sweep.seed``)
     margins : add each design's delay and motor-lag margins (s) to its row
 
