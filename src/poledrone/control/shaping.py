@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import block_diag
 
 from ..model.names import INPUT_NAMES, STATE_NAMES
 from ..config.schema import (
@@ -138,14 +137,15 @@ class FilterBank:
 
 
 def _stack(filters: list[Filter]) -> tuple[np.ndarray, ...]:
+    """The filters side by side: A block diagonal, one input and one output per filter."""
     n_sig = len(filters)
-    A = block_diag(*[f.A for f in filters]) if any(f.order for f in filters) else np.zeros((0, 0))
     n = sum(f.order for f in filters)
-    A = np.asarray(A).reshape(n, n)
+    A = np.zeros((n, n))
     B = np.zeros((n, n_sig))
     C = np.zeros((n_sig, n))
     k = 0
     for i, f in enumerate(filters):
+        A[k:k + f.order, k:k + f.order] = f.A
         B[k:k + f.order, i] = f.B[:, 0]
         C[i, k:k + f.order] = f.C[0]
         k += f.order
