@@ -145,6 +145,18 @@ def _installed_level():
     return blocks.OPT_LEVEL
 
 
+@pytest.fixture
+def numba_level(monkeypatch):
+    """Whatever a test does to the environment or numba's level, numba has its own level after it."""
+    before = numba.config.OPT
+    try:
+        yield monkeypatch
+    finally:
+        monkeypatch.undo()
+        numba.core.config.reload_config()
+        numba.config.OPT = before
+
+
 def test_kernels_compile_at_o2_and_other_code_keeps_its_level():
     level, before, recorder = _installed_level(), numba.config.OPT, _OptRecorder()
     assert int(level.level) == 2 and int(before) == 3  # numba's default, outside our compilations
@@ -176,9 +188,9 @@ def _pipeline_levels(monkeypatch):
     return seen
 
 
-def test_llvm_builds_the_kernels_pipelines_at_o2(monkeypatch):
+def test_llvm_builds_the_kernels_pipelines_at_o2(numba_level):
     _installed_level()
-    seen = _pipeline_levels(monkeypatch)
+    seen = _pipeline_levels(numba_level)
     numba.njit(_function_of_module("poledrone.sim.fake_llvm"))(1.0)
     assert 2 in seen and 3 not in seen  # (0: numba's cheap inlining pass, at its own level)
     seen.clear()
@@ -186,22 +198,80 @@ def test_llvm_builds_the_kernels_pipelines_at_o2(monkeypatch):
     assert 3 in seen and 2 not in seen
 
 
-def test_a_changed_environment_does_not_undo_the_level(monkeypatch):
+def test_a_changed_environment_does_not_undo_the_level(numba_level):
     """numba re-reads its environment when it changed (the compiler does it at each compilation):
     another NUMBA_ variable set at run time leaves -O2 on; NUMBA_OPT set at run time wins."""
     _installed_level()
-    seen = _pipeline_levels(monkeypatch)
-    monkeypatch.setenv("NUMBA_DEBUG_CACHE", "0")
+    seen = _pipeline_levels(numba_level)
+    numba_level.setenv("NUMBA_DEBUG_CACHE", "0")
     numba.njit(_function_of_module("poledrone.sim.fake_env"))(1.0)
     assert 2 in seen and 3 not in seen
     seen.clear()
-    monkeypatch.setenv("NUMBA_OPT", "1")
+    numba_level.setenv("NUMBA_OPT", "1")
     numba.njit(_function_of_module("poledrone.sim.fake_env2"))(1.0)
     assert 1 in seen and 2 not in seen and int(numba.config.OPT) == 1  # the user's level, kept after
-    monkeypatch.delenv("NUMBA_OPT")
-    monkeypatch.delenv("NUMBA_DEBUG_CACHE")
+    assert numba.core.config._env_reloader.old_environ.get("NUMBA_OPT") == "1"  # what _chosen reads
+    numba_level.delenv("NUMBA_OPT")
+    numba_level.delenv("NUMBA_DEBUG_CACHE")
     numba.core.config.reload_config()
-    assert int(numba.config.OPT) == 3
+    assert int(numba.config.OPT) == 3 and "NUMBA_OPT" not in numba.core.config._env_reloader.old_environ
+
+
+def test_a_level_changed_during_the_compilation_is_kept(numba_level):
+    """A nested compilation that changes numba's level (someone's listener, or code run while
+    compiling): after the outermost one, numba keeps that level, as it would without us."""
+    _installed_level()
+    one = numba.core.config._process_opt_level("1")
+
+    class Changer(event.Listener):
+        def on_start(self, ev):
+            if ev.data["dispatcher"].py_func.__module__ == "someone.changer":
+                numba.config.OPT = one
+
+        def on_end(self, ev):
+            pass
+
+    inner = numba.njit(_function_of_module("someone.changer"))
+
+    def outer(x):
+        return inner(x) + 1.0
+
+    outer.__module__ = "poledrone.sim.fake_changed"
+    with event.install_listener("numba:compile", Changer()):
+        assert numba.njit(outer)(1.0) == 4.0
+    assert numba.config.OPT is one
+
+
+def test_numbas_max_level_is_left_alone(numba_level):
+    _installed_level()
+    seen = _pipeline_levels(numba_level)
+    numba_level.setattr(numba.config, "OPT", numba.core.config._process_opt_level("max"))
+    numba.njit(_function_of_module("poledrone.sim.fake_max"))(1.0)
+    assert 3 in seen and 2 not in seen and numba.config.OPT.is_opt_max
+
+
+CONFIG_FILE_PROBE = """
+import types, numba
+from numba.core import codegen
+import poledrone.sim.blocks  # installs the listener
+seen, real = [], codegen.CPUCodegen._pass_builder
+def spy(self, **kw):
+    seen.append(int(kw.get("opt", numba.config.OPT)))
+    return real(self, **kw)
+codegen.CPUCodegen._pass_builder = spy
+ns = {"__name__": "poledrone.sim.fake_file"}
+exec("def f(x):\\n    return x + 1.0\\n", ns)
+numba.njit(types.FunctionType(ns["f"].__code__, ns, "f"))(1.0)
+print(sorted(set(seen)))
+"""
+
+
+def test_a_level_in_numbas_config_file_is_left_alone(tmp_path):
+    (tmp_path / ".numba_config.yaml").write_text("opt: '3'\n")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_OPT"}
+    out = subprocess.run([sys.executable, "-c", CONFIG_FILE_PROBE], cwd=tmp_path, env=env, capture_output=True,
+                         text=True, check=True).stdout
+    assert json.loads(out) == [0, 3]  # numba's cheap pass, then the file's level: not -O2
 
 
 def test_the_kernels_level_is_restored_when_a_compilation_fails():
@@ -216,10 +286,10 @@ def test_the_kernels_level_is_restored_when_a_compilation_fails():
     assert numba.config.OPT == before and level.depth == 0
 
 
-def test_a_users_numba_opt_is_left_alone(monkeypatch):
+def test_a_users_numba_opt_is_left_alone(numba_level):
     assert opt_level.install(environ={"NUMBA_OPT": "3"}) is None
     installed = _installed_level()
-    seen = _pipeline_levels(monkeypatch)
+    seen = _pipeline_levels(numba_level)
     event.unregister("numba:compile", installed)  # only listeners that see the user's choice
     try:
         for environ, want in (({"NUMBA_OPT": "3"}, 3), ({}, 2)):
@@ -228,7 +298,7 @@ def test_a_users_numba_opt_is_left_alone(monkeypatch):
                 numba.njit(_function_of_module(f"poledrone.sim.fake_user{want}"))(1.0)
             assert want in seen and ({2, 3} - {want}).isdisjoint(seen), (environ, seen)
         seen.clear()
-        monkeypatch.setattr(numba.config, "OPT", numba.core.config._process_opt_level("1"))  # set at run time
+        numba_level.setattr(numba.config, "OPT", numba.core.config._process_opt_level("1"))  # set at run time
         with event.install_listener("numba:compile", opt_level.KernelOptLevel(environ={})):
             numba.njit(_function_of_module("poledrone.sim.fake_user1"))(1.0)
         assert 1 in seen and 2 not in seen

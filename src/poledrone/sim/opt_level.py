@@ -40,8 +40,11 @@ def _ours(ev) -> bool:
 
 
 def _chosen(environ) -> bool:
-    """Someone chose numba's level: the environment, numba's config file, or a change at run time."""
-    return bool(environ.get("NUMBA_OPT")) or int(config.OPT) != NUMBA_DEFAULT_OPT or config.OPT.is_opt_max
+    """Someone chose numba's level: the environment, numba's config file (what numba last read,
+    file and environment together, is its reloader's ``old_environ``), or a change at run time."""
+    read = getattr(getattr(config, "_env_reloader", None), "old_environ", None) or {}
+    return (bool(environ.get("NUMBA_OPT")) or read.get("NUMBA_OPT") is not None
+            or int(config.OPT) != NUMBA_DEFAULT_OPT or config.OPT.is_opt_max)
 
 
 class KernelOptLevel(event.Listener):
