@@ -140,9 +140,9 @@ def rhs_lanes(x, u, p, f_ext, out, trig, b0, b1):
         out[12, b] = va
         out[14, b] = vb
 
-        # massless pole: the thesis's 3D model verbatim, wind added to the drone's acceleration
         # the thrust's direction R e3 in the inertial frame (both branches)
         ex, ey, ez = cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth
+        # massless pole: the thesis's 3D model verbatim, wind added to the drone's acceleration
         acc_x = thrust / m * ex + f_ext[0, b] / m
         acc_y = thrust / m * ey + f_ext[1, b] / m
         acc_z = thrust / m * ez + f_ext[2, b] / m - g

@@ -51,9 +51,9 @@ plant_rhs = numba.njit(**BLOCK)(rhs_lanes)    # the model's plain code over lane
 
 FEW_LANES = 4  # below this many lanes the linear map runs lane by lane (see linear_map)
 
-Controller = namedtuple("Controller", "ustar rows cols vals row_start observer_feedback")
+Controller = namedtuple("Controller", "ustar cols vals row_start observer_feedback")
 """ustar (4, nb) hover feed-forward, N, N m; the sparse map G: entry k adds vals[k, b] * v[cols[k]]
-to row rows[k] (rows ascending, columns ascending within a row), v = [c (n_c); e (16); xh (n_obs);
+to its row (entries row by row, columns ascending within a row), v = [c (n_c); e (16); xh (n_obs);
 y_obs (n_obs)], rows [dc/dt or c+ (n_c); du (4); dxh/dt or xh+ (n_obs)]; vals (nnz, nb), or
 (nnz, 1) when every lane flies the same design; row i's entries are row_start[i]:row_start[i + 1];
 observer_feedback (nb,) bool."""
@@ -191,13 +191,11 @@ def linear_map(ctl: Controller, R, z, nz, b0, b1):
 
 
 @numba.njit(**LEAF)
-def controller(X, ref, ref_row, ctl: Controller, nc, no, R, b0, b1):
-    """The controller's map at state X: v, then z = G v; returns z's first row in R."""
-    z = R_V + nc + N_PLANT + 2 * no
+def controller(X, ref, ref_row, ctl: Controller, nc, no, z, R, b0, b1):
+    """The controller's map at state X: v, then z = G v into R[z:] (z: the row after v)."""
     sense(X, R, b0, b1)
     controller_input(X, ref, ref_row, ctl.observer_feedback, nc, no, R, b0, b1)
     linear_map(ctl, R, z, nc + N_U + no, b0, b1)
-    return z
 
 
 @numba.njit(**BLOCK)
@@ -270,9 +268,9 @@ def evaluate(X, ref, ref_row, force, force_row, stage, sample_now, P, ctl: Contr
     """
     nc, no = sz.n_ctrl, sz.n_obs
     sampled = sz.sample_every != 0
-    z = R_V + nc + N_PLANT + 2 * no
+    z = R_V + nc + N_PLANT + 2 * no  # the controller's output follows its input v
     if not sampled or sample_now:
-        controller(X, ref, ref_row, ctl, nc, no, R, b0, b1)
+        controller(X, ref, ref_row, ctl, nc, no, z, R, b0, b1)
     hold = R_HELD if sampled else z + nc  # the command: the held one, or du = z[n_c:n_c + 4] now
     for r in range(N_U):
         for b in range(U(b0), U(b1)):

@@ -31,7 +31,7 @@ from . import kernel
 from .actuators import mixer
 from .blocks import work
 from .disturbances import force_schedule, push_table
-from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_PUSH_COLS, N_ROTORS, N_SIG, N_U, STAGES
+from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_ROTORS, N_SIG, N_U, STAGES
 from .noise import NoiseSchedule, noise_schedule
 
 STABILITY_LIMIT = 2.5  # |lambda| h kept below this (RK4's region reaches 2.6 in every left-half direction)
@@ -167,11 +167,11 @@ def schedule(m: LoopMatrices, *, nsub: int, nsteps: int) -> kernel.Schedule:
                            n_lag=m.n_lag, actuator=m.actuator)
 
 
-def _linear(mats: list[LoopMatrices]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _linear(mats: list[LoopMatrices]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The controller and observer of every lane as one sparse map (the batch's union of nonzeros).
 
     G (rows [dc; du; dxh], columns [c; e; xh; y_obs]) stacks Ac, Bc / Cc, Dc / Ao, Bo.  Returns
-    rows, cols, vals (nnz, nb) — or (nnz, 1) when every lane has the same G — and row_start.
+    cols, vals (nnz, nb) — or (nnz, 1) when every lane has the same G — and row_start.
     """
     m0 = mats[0]
     nc, no = m0.n_ctrl, m0.n_obs
@@ -187,7 +187,7 @@ def _linear(mats: list[LoopMatrices]) -> tuple[np.ndarray, np.ndarray, np.ndarra
     vals = G[rows, cols, :]
     if np.array_equal(vals, np.repeat(vals[:, :1], vals.shape[1], axis=1)):  # one design for every lane
         vals = vals[:, :1]
-    return rows.astype(np.int64), cols.astype(np.int64), np.ascontiguousarray(vals), start
+    return cols.astype(np.int64), np.ascontiguousarray(vals), start
 
 
 def lanes(mats: list[LoopMatrices]) -> dict:
@@ -195,10 +195,10 @@ def lanes(mats: list[LoopMatrices]) -> dict:
     last = lambda name, dtype=float: np.ascontiguousarray(np.stack([getattr(m, name) for m in mats], axis=-1),
                                                           dtype=dtype)
     m0 = mats[0]
-    rows, cols, vals, start = _linear(mats)
+    cols, vals, start = _linear(mats)
     return dict(
         X=last("x0"), P=last("p"),
-        C=kernel.Controller(ustar=last("ustar"), rows=rows, cols=cols, vals=vals, row_start=start,
+        C=kernel.Controller(ustar=last("ustar"), cols=cols, vals=vals, row_start=start,
                             observer_feedback=last("use_obs", bool)),
         A=kernel.Actuators(mix=last("mix"), unmix=last("unmix"), f_min=last("f_min"), f_max=last("f_max"),
                            tau=last("tau")),
@@ -212,14 +212,16 @@ def lanes(mats: list[LoopMatrices]) -> dict:
 
 
 def _tiled(m: LoopMatrices, k: int) -> dict:
-    """The loop copied into k lanes: plant, controller, actuators and limits (what an evaluation
-    at a given state reads; the caller supplies the states, noise and force)."""
+    """The loop copied into k lanes: plant, controller, actuators, limits and a push table with no
+    push (the run's type of table, so both use one compiled integrator); the caller supplies the
+    states, noise and force."""
     one = m.one_lane
     tile = lambda a: np.ascontiguousarray(np.repeat(a, k, axis=-1))
     # the controller's values stay one column: every lane flies the same design
     C = one["C"]._replace(ustar=tile(one["C"].ustar), observer_feedback=tile(one["C"].observer_feedback))
+    pushes = None if one["pushes"] is None else np.zeros((k, 0, one["pushes"].shape[2]))
     return dict(P=tile(one["P"]), C=C, A=kernel.Actuators(*(tile(a) for a in one["A"])),
-                L=kernel.Limits(*(tile(a) for a in one["L"])))
+                L=kernel.Limits(*(tile(a) for a in one["L"])), pushes=pushes)
 
 
 def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, noise16: np.ndarray,
@@ -258,9 +260,6 @@ def slopes(m: LoopMatrices, X: np.ndarray, *, noise16: np.ndarray, force: np.nda
     a = _tiled(m, k)
     a["X"] = np.array(X, dtype=float, order="C")  # integrated in place (zero steps: unchanged)
     a["force"] = np.ascontiguousarray(np.repeat(np.asarray(force, float)[None, :, None], k, axis=2))
-    # no push is applied; a loop that has pushes keeps its push table's type, so the run and this
-    # pre-check use one compiled integrator
-    a["pushes"] = np.zeros((k, 0, N_PUSH_COLS)) if m.pushes.size else None
     a["N"] = kernel.Noise(values=np.ascontiguousarray(np.repeat(np.asarray(noise16, float)[None, :, None], k, axis=2)),
                           channels=np.arange(N_STATES, dtype=np.int64), sample_times=np.ones(N_STATES))
     sz = schedule(m, nsub=1, nsteps=0)._replace(sample_every=-1 if m.sample_every > 0 else 0)
