@@ -91,9 +91,9 @@ def rhs_lanes(x, u, p, f_ext, out, trig, b0, b1):
 
     The lane is the last axis of every array, so a compiled caller's loop over the lanes
     becomes SIMD arithmetic across them.  The trigonometric functions come first, in a loop of
-    their own (library calls do not vectorize); the branch on ``m_p`` is a choice per lane
-    between two values both computed, so the loop has no control flow.  A lane's arithmetic is
-    the same, operation for operation, whatever the other lanes hold.
+    their own (library calls do not vectorize).  A lane computes only its own branch of the
+    pole's equations (``m_p == 0``: the massless one); its arithmetic is the same, operation for
+    operation, whatever the other lanes hold.
 
     Parameters
     ----------
@@ -142,38 +142,37 @@ def rhs_lanes(x, u, p, f_ext, out, trig, b0, b1):
 
         # the thrust's direction R e3 in the inertial frame (both branches)
         ex, ey, ez = cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth
-        # massless pole: the thesis's 3D model verbatim, wind added to the drone's acceleration
-        acc_x = thrust / m * ex + f_ext[0, b] / m
-        acc_y = thrust / m * ey + f_ext[1, b] / m
-        acc_z = thrust / m * ez + f_ext[2, b] / m - g
-        gz0 = acc_z + g
-        r1_0 = a * zeta * gz0 - acc_x * zeta2 - a * s2
-        r2_0 = bb * zeta * gz0 - acc_y * zeta2 - bb * s2
-
-        # rigid pole with mass: analytic elimination of the 5x5 system (module docstring); for
-        # m_p = 0 it is not chosen, and its divisors are replaced by 1 so that it stays finite
-        massless = m_p == 0.0
+        if m_p == 0.0:
+            # massless pole: the thesis's 3D model verbatim, wind added to the drone's acceleration
+            acc_x = thrust / m * ex + f_ext[0, b] / m
+            acc_y = thrust / m * ey + f_ext[1, b] / m
+            acc_z = thrust / m * ez + f_ext[2, b] / m - g
+            gz0 = acc_z + g
+            r1_0 = a * zeta * gz0 - acc_x * zeta2 - a * s2
+            r2_0 = bb * zeta * gz0 - acc_y * zeta2 - bb * s2
+            out[1, b] = acc_x
+            out[3, b] = acc_y
+            out[5, b] = acc_z
+            out[13, b] = (m22 * r1_0 - m12 * r2_0) / det
+            out[15, b] = (m11 * r2_0 - m12 * r1_0) / det
+            continue
+        # rigid pole with mass: analytic elimination of the 5x5 system (module docstring)
         mt = m + m_p
         fx = thrust * ex + f_ext[0, b]
         fy = thrust * ey + f_ext[1, b]
         fz = thrust * ez + f_ext[2, b]
-        den = (i_p / (1.0 if massless else m_p)) * mt - m_p * l_c * l_c
-        w = l_c * length / (1.0 if massless else den)
-        gx = w * fx
-        gy = w * fy
-        gz = w * fz
-        r1 = a * zeta * gz - gx * zeta2 - a * s2
-        r2 = bb * zeta * gz - gy * zeta2 - bb * s2
+        w = l_c * length / ((i_p / m_p) * mt - m_p * l_c * l_c)
+        r1 = a * zeta * (w * fz) - (w * fx) * zeta2 - a * s2
+        r2 = bb * zeta * (w * fz) - (w * fy) * zeta2 - bb * s2
         dda = (m22 * r1 - m12 * r2) / det
         ddb = (m11 * r2 - m12 * r1) / det
         ddzeta = -(a * dda + bb * ddb + s2) / zeta
         k = m_p * l_c / (length * mt)  # mu c
-
-        out[1, b] = acc_x if massless else fx / mt - k * dda
-        out[3, b] = acc_y if massless else fy / mt - k * ddb
-        out[5, b] = acc_z if massless else fz / mt - g - k * ddzeta
-        out[13, b] = (m22 * r1_0 - m12 * r2_0) / det if massless else dda
-        out[15, b] = (m11 * r2_0 - m12 * r1_0) / det if massless else ddb
+        out[1, b] = fx / mt - k * dda
+        out[3, b] = fy / mt - k * ddb
+        out[5, b] = fz / mt - g - k * ddzeta
+        out[13, b] = dda
+        out[15, b] = ddb
 
 
 def pole_params(kind, mass, length):

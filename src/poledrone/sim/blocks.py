@@ -297,7 +297,7 @@ def evaluate(X, ref, ref_row, force, force_row, stage, sample_now, P, ctl: Contr
     return z
 
 
-@numba.njit(**BLOCK)
+@numba.njit(**LEAF)
 def log_signals(R, src, ustar, force, force_row, actuator, signals, row, b):
     """The applied signals of lane b into signals[b, row] (layout.SIG_*); src: R's row of the
     command that reached the actuators; ustar (4, nb) the hover feed-forward the commands are
