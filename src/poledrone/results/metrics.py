@@ -25,6 +25,7 @@ if TYPE_CHECKING:  # only a type here: reading metric tables need not import num
 
 SETTLING_FRACTION = 0.05  # settling band: 5 % of the initial distance to the set-point
 OBSERVED = ("a", "va", "b", "vb")
+_READ = ("x", "y", "z", "roll", "pitch", "yaw", "a", "b")  # the states every run's metrics read
 
 
 @dataclass(frozen=True)
@@ -127,23 +128,25 @@ def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
 
 
 def _metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
-    # One pass per quantity over the logged columns (no (N, k) temporaries), and no trigonometric
-    # function per sample where a monotone map or an identity of unit vectors does the same.
-    t, x = result.time, result.states
+    # No trigonometric function per sample where a monotone map or an identity of unit vectors
+    # does the same.  The logs are time-first (a row per sample): each series a metric reads is
+    # copied out once (contiguous), so the later passes do not stride through the whole log.
+    t = result.time
+    x = {k: result.states[:, IDX[k]].copy() for k in _READ + (("va", "vb") if result.estimates is not None else ())}
     L = config.plant.pole_length
     n = t.size
     nan = math.nan
-    a, b = x[:, IDX["a"]], x[:, IDX["b"]]
-    roll, pitch = x[:, IDX["roll"]].copy(), x[:, IDX["pitch"]].copy()  # contiguous: cos runs in SIMD
-    u = result.inputs
-    ref = result.reference
-    err = [x[:, IDX[k]] - ref[:, i] for i, k in enumerate("xyz")]
+    a, b = x["a"], x["b"]
+    roll, pitch = x["roll"], x["pitch"]
+    u = result.inputs.T.copy()
+    ref = result.reference.T.copy()
+    err = [x[k] - ref[i] for i, k in enumerate("xyz")]
     err_norm = np.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
     # the window [window_start, end] is a slice: t is increasing
     w = slice(int(np.searchsorted(t, config.simulation.window_start - 1e-12)), n)
     w_err = err_norm[w]
-    du = result.du
-    du2 = du[:, 0] * du[:, 0] + du[:, 1] * du[:, 1] + du[:, 2] * du[:, 2] + du[:, 3] * du[:, 3]
+    du = result.du.T.copy()
+    du2 = du[0] * du[0] + du[1] * du[1] + du[2] * du[2] + du[3] * du[3]
     # peaks of monotone maps are the maps of the extreme arguments (arccos falls, arcsin rises):
     # one inverse trigonometric function per metric instead of one per sample
     if n:
@@ -157,13 +160,13 @@ def _metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
         end_time_s=float(result.end_time),
         max_abs_roll_deg=math.degrees(_peak(roll)),
         max_abs_pitch_deg=math.degrees(_peak(pitch)),
-        max_abs_yaw_deg=math.degrees(_peak(x[:, IDX["yaw"]])),
+        max_abs_yaw_deg=math.degrees(_peak(x["yaw"])),
         max_tilt_deg=math.degrees(tilt),
         max_pole_tilt_deg=math.degrees(pole),
         max_pole_axis_deg=math.degrees(pole_axis),
-        max_thrust_N=float(np.max(u[:, 0])) if n else nan,
-        min_thrust_N=float(np.min(u[:, 0])) if n else nan,
-        max_abs_torque_Nm=float(np.max([_peak(u[:, 1]), _peak(u[:, 2]), _peak(u[:, 3])])),  # NaN if any is
+        max_thrust_N=float(np.max(u[0])) if n else nan,
+        min_thrust_N=float(np.min(u[0])) if n else nan,
+        max_abs_torque_Nm=float(np.max([_peak(u[1]), _peak(u[2]), _peak(u[3])])),  # NaN if any is
         control_energy=_trapz(du2, t),
         rms_position_error_m=float(np.sqrt(np.mean(w_err * w_err))) if w_err.size else nan,
         max_position_error_m=float(np.max(w_err)) if w_err.size else nan,
@@ -172,8 +175,8 @@ def _metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
     reference = config.reference
     if isinstance(reference, CircleReference):
         cx, cy = reference.center
-        dx, dy = x[w, IDX["x"]] - cx, x[w, IDX["y"]] - cy
-        rx, ry = ref[w, 0] - cx, ref[w, 1] - cy
+        dx, dy = x["x"][w] - cx, x["y"][w] - cy
+        rx, ry = ref[0, w] - cx, ref[1, w] - cy
         radius = np.hypot(dx, dy)
         # phase lag: the reference's angle ahead of the drone's, atan2(rx, ry) - atan2(dx, dy), as the
         # unit vector e^{j theta_ref} e^{-j theta_drone} (no angle per sample), then its circular mean
@@ -188,7 +191,7 @@ def _metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
         )
     elif isinstance(reference, SetpointReference):
         target = np.asarray(reference.position)
-        pos0 = x[0, [IDX["x"], IDX["y"], IDX["z"]]] if n else np.full(3, nan)
+        pos0 = np.array([x[k][0] for k in "xyz"]) if n else np.full(3, nan)
         step = target - pos0
         d0 = float(np.linalg.norm(step))
         outside = np.nonzero(err_norm > SETTLING_FRACTION * d0)[0]
@@ -199,7 +202,7 @@ def _metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
         else:
             settle = float(t[outside[-1]])
         over = [
-            100.0 * max(0.0, float(np.max((x[:, IDX[name]] - target[k]) * np.sign(step[k])))) / abs(step[k])
+            100.0 * max(0.0, float(np.max((x[name] - target[k]) * np.sign(step[k])))) / abs(step[k])
             for k, name in enumerate("xyz") if abs(step[k]) > 1e-12
         ]
         reached = bool(w_err.size)  # a run that stopped before the window has no set-point metrics
@@ -218,7 +221,7 @@ def _metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
         fields["max_disturbance_force_N"] = _peak(np.linalg.norm(result.disturbance_force, axis=1))
     if result.estimates is not None:
         fields["observer_rms_error"] = {
-            name: (float(np.sqrt(np.mean((result.estimates[w, k] - x[w, IDX[name]]) ** 2)))
+            name: (float(np.sqrt(np.mean((result.estimates[w, k] - x[name][w]) ** 2)))
                    if w_err.size else nan)
             for k, name in enumerate(OBSERVED)
         }
