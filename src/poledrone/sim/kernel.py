@@ -66,18 +66,25 @@ def apply_pushes(X, step, pushes, P, b, scratch):
 
 # --------------------------------------------------------------------------- integration
 @numba.njit(**BLOCK)
-def check_lanes(X, step, lim: Limits, status, n_valid):
-    """After logged step ``step``: stop every running lane that diverged, dropped the pole or
-    left its bounds (status, rows logged); returns the number still running."""
+def check_and_log(X, step, lim: Limits, status, n_valid, states):
+    """After logged step ``step``: log row ``step + 1`` of every running lane, and stop those that
+    diverged, dropped the pole or left their bounds (status, rows logged); returns the number
+    still running.
+
+    One pass over a lane's states logs and tests them (a sum of 0 * x is 0 when every state is
+    finite, NaN otherwise).  A lane that diverged here has logged ``step + 1`` rows, so the row
+    just written is past its end and never read.
+    """
     running = 0
     for b in range(X.shape[1]):
         if status[b] != RUNNING:
             continue
-        finite = True
+        nonfinite = 0.0
         for i in range(X.shape[0]):
-            if not np.isfinite(X[i, b]):
-                finite = False
-        if not finite:
+            v = X[i, b]
+            states[b, step + 1, i] = v
+            nonfinite += 0.0 * v
+        if not nonfinite == 0.0:
             status[b], n_valid[b] = DIVERGED, step + 1
             continue
         if X[P_A, b] * X[P_A, b] + X[P_B, b] * X[P_B, b] >= lim.pole_lim2[b]:
@@ -175,8 +182,4 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, force, pushes, N: Nois
             for b in range(nb):
                 if status[b] == RUNNING:
                     apply_pushes(X, step + 1, pushes, P, b, impulse)
-        running = check_lanes(X, step, L, status, n_valid)
-        for b in range(nb):
-            if status[b] == RUNNING or (status[b] != DIVERGED and n_valid[b] == step + 2):
-                for i in range(nt):
-                    states[b, step + 1, i] = X[i, b]
+        running = check_and_log(X, step, L, status, n_valid, states)
