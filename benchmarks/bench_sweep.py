@@ -16,7 +16,9 @@ interconnection of python-control blocks around the pure-Python plant is several
 slower, see bench_simulate.py).  256 such runs would take a quarter of an hour, so only
 ``--reference-runs`` are run and the time of 256 is **extrapolated linearly** (mean time per
 run x number of points); the script says so.  Design time is not counted for the
-reference runs (only the integrations), so the ratio is conservative.
+reference runs (only the integrations), so the ratio is conservative.  An untimed short run
+first loads what a first call loads once (the compiled derivative, the solver's code), so every
+timed run is a steady one.
 
 Run from the repository root:
 
@@ -145,9 +147,9 @@ def run(args, out: Path) -> int:
     window = T >= sim.window_start - 1e-12
     k = max(1, min(args.reference_runs, n))
     walls, diffs = [], []
-    print(f"python-control input_output_response (defaults: RK45 rtol 1e-3 atol 1e-6) on the first {k} points:")
-    for point in plan.points[:k]:
-        cfg = point.config
+
+    def reference_run(cfg, timepts):
+        """python-control's run of the point's loop over ``timepts``: (wall time s, response)."""
         m = loop_matrices(cfg, design(cfg))
 
         def update(t, x, u, params, m=m, ref_cfg=cfg.reference):
@@ -156,8 +158,18 @@ def run(args, out: Path) -> int:
         loop = control.nlsys(update, lambda t, x, u, params: x[:16], states=m.x0.size, inputs=0, outputs=16,
                              name="closed_loop")
         t0 = time.perf_counter()
-        resp = control.input_output_response(loop, timepts=T, initial_state=m.x0, t_eval=T)
-        walls.append(time.perf_counter() - t0)
+        resp = control.input_output_response(loop, timepts=timepts, initial_state=m.x0, t_eval=timepts)
+        return time.perf_counter() - t0, resp
+
+    # untimed: the first call loads the compiled derivative and python-control's solver path, a
+    # one-time cost (up to a second) that would otherwise inflate the first timed run
+    warm_up, _ = reference_run(plan.points[0].config, T[:101])
+    print(f"python-control input_output_response (defaults: RK45 rtol 1e-3 atol 1e-6) on the first {k} points "
+          f"(after an untimed {T[100]:g}-s warm-up run, {warm_up:.2f} s):")
+    for point in plan.points[:k]:
+        cfg = point.config
+        wall, resp = reference_run(cfg, T)
+        walls.append(wall)
         states = np.asarray(resp.states).T
         err = np.linalg.norm(states[window][:, pos] - reference_positions(cfg.reference, T[window]), axis=1)
         rms = float(np.sqrt(np.mean(err**2)))
