@@ -12,7 +12,7 @@ set-point ones included.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -63,8 +63,10 @@ class Metrics:
     max_disturbance_force_N: float | None = None
 
     def as_dict(self) -> dict:
-        """Metrics as a mapping, absent (None) entries dropped."""
-        return {k: v for k, v in asdict(self).items() if v is not None}
+        """Metrics as a mapping, absent (None) entries dropped (nested mappings copied)."""
+        # not dataclasses.asdict: its recursive deep copy cost a sweep 0.1 ms per point
+        values = ((f.name, getattr(self, f.name)) for f in fields(self))
+        return {k: dict(v) if isinstance(v, dict) else v for k, v in values if v is not None}
 
     def flat(self) -> dict:
         """Nested entries flattened with dots (``observer_rms_error.va``)."""
