@@ -12,7 +12,8 @@ import poledrone
 PACKAGE = Path(poledrone.__file__).parent
 # bottom to top: a module may import its own stage and the stages before it
 STAGES = ("model", "config", "control", "sim", "results", "experiment", "sweep", "plot", "report", "cli")
-TOP_LEVEL = {"experiment": "experiment", "cli": "cli", "shell": "cli", "__main__": "cli", "__init__": "model"}
+TOP_LEVEL = {"experiment": "experiment", "cli": "cli", "cli_errors": "cli", "cli_output": "cli", "shell": "cli",
+             "__main__": "cli", "__init__": "model"}
 
 
 def stage_of(module: str) -> str:
@@ -71,6 +72,9 @@ def test_the_checker_sees_an_upward_import(tmp_path):
     assert STAGES.index(stage_of("poledrone.sweep.engine")) > STAGES.index(stage_of("poledrone.sim.simulate"))
     fake = PACKAGE / "sim" / "simulate.py"
     assert "poledrone.control.design" in imported_modules(fake)
+    # the command line's own modules are the last stage: a library module importing one is flagged
+    for module in ("poledrone.cli", "poledrone.cli_errors", "poledrone.cli_output", "poledrone.shell"):
+        assert STAGES.index(stage_of(module)) > STAGES.index(stage_of("poledrone.report.robustness")), module
 
 
 def test_public_entry_points_resolve():

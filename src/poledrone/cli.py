@@ -15,16 +15,15 @@ import gc
 _collecting = gc.isenabled()
 gc.disable()
 try:
-    import functools
     import json
-    import math
-    import sys
     from pathlib import Path
     from typing import Annotated, Optional
 
     import typer
 
-    from .config.loader import ConfigError, load_config, resolved_dict
+    from .cli_errors import fail, guarded
+    from .cli_output import clean, design_summary, err, print_design, print_margins, print_run
+    from .config.loader import load_config, resolved_dict
 finally:
     gc.freeze()
     if _collecting:
@@ -46,73 +45,6 @@ SetOpt = Annotated[
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 
 
-MAX_LINE = 500  # characters of one error line (values inside are cut shorter where they are formatted)
-
-
-class Exit(Exception):
-    """Stop a command with an exit code after printing ``lines`` on stderr."""
-
-    def __init__(self, code: int, lines: list[str]):
-        super().__init__("\n".join(lines))
-        self.code = code
-        self.lines = lines
-
-
-def fail(code: int, *lines: str) -> None:
-    raise Exit(code, list(lines))
-
-
-def _err(line: str) -> None:
-    print(line, file=sys.stderr)
-
-
-def _loaded(module: str, name: str) -> tuple[type[BaseException], ...]:
-    """The exception class ``module.name`` if that module was imported, else () (catches nothing).
-
-    An exception of a module never imported cannot have been raised, and importing the
-    design (scipy) or the simulator (numba) only to name their errors would make every
-    command pay for them.
-    """
-    mod = sys.modules.get(module)
-    return (getattr(mod, name),) if mod is not None else ()
-
-
-def guarded(fn):
-    """Map library errors to one line each and an exit code (0 ok, 1 failed, 2 bad input)."""
-
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        from .shell import command_process
-
-        try:
-            with command_process():  # stdout may close under us; SIGTERM is a Ctrl-C
-                return fn(*args, **kwargs)
-        except Exit as exc:
-            lines, code = exc.lines, exc.code
-        except ConfigError as exc:
-            lines, code = exc.problems, 2
-        except _loaded("poledrone.control.design", "DesignError") as exc:
-            lines, code = [f"error: design failed: {exc}"], 1
-        except _loaded("poledrone.sim.loop", "SimulationError") as exc:
-            lines, code = [f"error: cannot simulate: {exc}"], 1
-        except KeyboardInterrupt:
-            lines, code = ["interrupted"], 130
-        except (typer.Exit, typer.Abort):
-            raise
-        except (FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
-            lines, code = [f"error: {exc.filename}: {exc.strerror or exc}" if exc.filename else f"error: {exc}"], 2
-        except BrokenPipeError:  # `poledrone ... | head`: the reader left; not an error of ours
-            sys.stderr.close()
-            raise typer.Exit(0) from None
-        except Exception as exc:  # a bug: still one line, never a traceback
-            lines, code = [f"internal error: {type(exc).__name__}: {' '.join(str(exc).split())}"], 1
-        for line in lines:
-            _err(line if len(line) <= MAX_LINE else f"{line[:MAX_LINE - 1]}... ({len(line)} characters)")
-        raise typer.Exit(code)
-
-    return wrapper
-
-
 def _announce_compilation() -> None:
     """Say on stderr when the simulation kernels compile (a cold numba cache: seconds)."""
     from .sim.numba_cache import announce_compilation
@@ -122,85 +54,6 @@ def _announce_compilation() -> None:
 
 def _load(config: Path, overrides: list[str] | None):
     return load_config(config, overrides=tuple(overrides or ()))
-
-
-def _clean(value):
-    """JSON-safe: NaN/inf become null, numpy scalars become Python numbers."""
-    import numpy as np
-
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
-
-
-def _pairs(values) -> list[list[float]]:
-    import numpy as np
-
-    return [[float(np.real(v)), float(np.imag(v))] for v in values]
-
-
-def _fmt_pole(v: complex) -> str:
-    return f"{v.real:.6g}" if abs(v.imag) < 1e-12 else f"{v.real:.6g} {'+' if v.imag > 0 else '-'} {abs(v.imag):.6g}j"
-
-
-# --------------------------------------------------------------------------- design
-def design_summary(d) -> dict:
-    """The JSON object ``poledrone design --json`` prints."""
-    import numpy as np
-
-    out = {
-        "kind": d.kind,
-        "hover_input": d.linear.u_eq.tolist(),
-        "open_loop_poles": _pairs(np.linalg.eigvals(d.linear.A)),
-        "controllability": {
-            "plant": d.controllability_plant.as_dict(),
-            "augmented": d.controllability_augmented.as_dict(),
-        },
-        "augmented_states": list(d.augmented_states),
-        "gain_shape": list(d.K.shape),
-        "gain": d.K.tolist(),
-        "closed_loop_poles": _pairs(d.closed_loop_poles),
-    }
-    if d.observer is not None:
-        out["observability"] = d.observer.observability.as_dict()
-        out["observer_gain"] = d.observer.H.tolist()
-        out["observer_poles_requested"] = _pairs(d.observer.requested_poles)
-        out["observer_poles"] = _pairs(d.observer.achieved_poles)
-    return _clean(out)
-
-
-def _print_design(d) -> None:
-    import numpy as np
-
-    lin = d.linear
-    ol = np.linalg.eigvals(lin.A)
-    print(f"controller: {d.kind}")
-    print(f"linearization at hover: A {lin.A.shape}, B {lin.B.shape}, hover thrust {lin.u_eq[0]:.6g} N")
-    print(f"  open-loop eigenvalues with Re > 0: {', '.join(_fmt_pole(v) for v in ol if v.real > 1e-9) or 'none'}")
-    for label, rep in (("plant (A, B)", d.controllability_plant), ("augmented (A_a, B_a)", d.controllability_augmented)):
-        verdict = "controllable" if rep.full else "NOT controllable"
-        print(f"controllability {label}: rank {rep.rank} of {rep.n} ({verdict}), PBH margin {rep.margin:.3g} "
-              f"at {_fmt_pole(rep.weakest_mode)}")
-    print(f"gain K: {d.K.shape[0]} x {d.K.shape[1]} over states {', '.join(d.augmented_states)}")
-    print(f"closed-loop eigenvalues ({len(d.closed_loop_poles)}, slowest first):")
-    for v in d.closed_loop_poles:
-        print(f"  {_fmt_pole(v)}")
-    if d.observer is not None:
-        obs = d.observer
-        rep = obs.observability
-        print(f"observability (A_p, C_p): rank {rep.rank} of {rep.n}, PBH margin {rep.margin:.3g}")
-        print("observer gain H (rows a, va, b, vb; columns a, b):")
-        for row in obs.H:
-            print("  " + "  ".join(f"{v:12.6g}" for v in row))
-        print("observer poles requested -> achieved:")
-        for req, ach in zip(obs.requested_poles, obs.achieved_poles):
-            print(f"  {_fmt_pole(req)} -> {_fmt_pole(ach)}")
 
 
 @app.command()
@@ -213,7 +66,7 @@ def design(config: ConfigArg, json_out: JsonOpt = False, set_: SetOpt = None) ->
     if json_out:
         print(json.dumps(design_summary(d)))
     else:
-        _print_design(d)
+        print_design(d)
 
 
 @app.command()
@@ -230,26 +83,11 @@ def validate(
 
     cfg = _load(config, set_)
     for line in run_warnings(cfg):
-        _err(f"warning: {line}")
+        err(f"warning: {line}")
     if show:
         print(yaml.safe_dump(resolved_dict(cfg), sort_keys=False), end="")
     else:
         print(f"{config}: ok ({cfg.name})")
-
-
-# --------------------------------------------------------------------------- run
-def _print_metrics(metrics: dict) -> None:
-    width = max(len(k) for k in metrics)
-    for key, value in metrics.items():
-        shown = f"{value:.6g}" if isinstance(value, float) else str(value)
-        print(f"  {key:<{width}}  {shown}")
-
-
-def _status_line(status: str, message: str) -> str:
-    """``completed 15 s``, not ``completed (completed 15 s)``: the status once."""
-    if message.split(" ", 1)[0] == status.split("_", 1)[0]:
-        return message
-    return f"{status} ({message})" if message else status
 
 
 @app.command()
@@ -268,7 +106,7 @@ def run(
 
     cfg = _load(config, set_)
     for line in run_warnings(cfg):
-        _err(f"warning: {line}")
+        err(f"warning: {line}")
     _announce_compilation()
     outcome = run_experiment(cfg, out=out)
     try:
@@ -283,19 +121,13 @@ def run(
 
 
 def _report_run(outcome, *, json_out: bool, plot: bool) -> None:
-    metrics = outcome.metrics.flat()
-    if json_out:
-        print(json.dumps(_clean(outcome.metrics.as_dict())))
-    else:
-        print(f"{outcome.config.name}: {_status_line(outcome.result.status, outcome.result.message)}")
-        print(f"wrote {outcome.path}")
-        _print_metrics(metrics)
+    print_run(outcome, json_out=json_out)
     if plot:
         _collect_from_here()  # figures are reference cycles (see main)
         from .plot.run import plot_run
 
         for path in plot_run(outcome.path, out_dir=outcome.path.parent):
-            _err(f"figure {path}")
+            err(f"figure {path}")
 
 
 @app.command()
@@ -337,15 +169,11 @@ def robustness(
         command = "poledrone robustness " + " ".join(str(c) for c in configs) + f" --out {out}" + \
             (" --linear-only" if linear_only else "")
         for path in write_report(designs, out=out, command=command):
-            _err(f"wrote {path}")
+            err(f"wrote {path}")
     if json_out:
-        print(json.dumps(_clean([r.summary() for r in designs] if len(designs) > 1 else designs[0].summary())))
+        print(json.dumps(clean([r.summary() for r in designs] if len(designs) > 1 else designs[0].summary())))
     elif out is None:
-        for r in designs:
-            m = r.summary()["margins"]
-            print(f"{r.name}: delay margin {m['delay_s'] * 1e3:.4g} ms, motor-lag margin {m['motor_lag_s'] * 1e3:.4g} ms, "
-                  f"max sample time {m['max_sample_time_s'] * 1e3:.4g} ms, disk (all loops) phase "
-                  f"{m['disk']['all_loops']['phase_deg']:.3g} deg")
+        print_margins(designs)
 
 
 # ---- sweep (poledrone.sweep) ----
@@ -492,7 +320,7 @@ def plot_weights(
         fail(2, f"error: --format {fmt}: choose one of {', '.join(FORMATS)}")
     cfg = _load(config, set_)
     if cfg.controller.kind == "lqr":
-        _err(f"{cfg.name}: plain LQR has no frequency-shaped weights; drawing the constant Q and R diagonals")
+        err(f"{cfg.name}: plain LQR has no frequency-shaped weights; drawing the constant Q and R diagonals")
     for path in make_plot(cfg, out_dir=out, fmt=fmt):
         print(f"wrote {path}")
 
