@@ -26,7 +26,8 @@ from scipy.linalg import solve_continuous_are
 
 from ..model.analysis import RankReport, controllability, observability, unreachable_unstable_modes
 from ..model.names import INPUT_NAMES, STATE_NAMES
-from ..config.schema import ExperimentConfig, FSLQRConfig, LQRConfig
+from ..config.controller import FSLQRConfig, LQRConfig
+from ..config.schema import ExperimentConfig
 from ..model.plant import LinearModel, PlantParams, linearize
 from .placement import place
 from .shaping import FilterBank, filter_bank

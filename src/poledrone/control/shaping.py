@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.names import INPUT_NAMES, STATE_NAMES
-from ..config.schema import (
+from ..config.weights import (
     IntegratorWeight,
     LeadWeight,
     ResonatorIntegratorWeight,

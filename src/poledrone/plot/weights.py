@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config.schema import ExperimentConfig, FSLQRConfig
+from ..config.controller import FSLQRConfig
+from ..config.schema import ExperimentConfig
 from ..model.names import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
 from .figures import check_format, new_figure, save_figures, style
 from ..control.shaping import Filter, weight_filter

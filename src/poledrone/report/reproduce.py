@@ -19,7 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..config.loader import ConfigError, load_config
-from ..config.schema import ExperimentConfig, ResonatorWeight
+from ..config.schema import ExperimentConfig
+from ..config.weights import ResonatorWeight
 from ..control.design import Design, design
 from ..experiment import RunOutcome, run_experiment
 from .evidence import slowest_mode, slowest_real_mode

@@ -8,7 +8,9 @@ import math
 import control
 import numpy as np
 
-from ..config.schema import LQRConfig, PlantConfig, ResonatorWeight
+from ..config.controller import LQRConfig
+from ..config.plant import PlantConfig
+from ..config.weights import ResonatorWeight
 from ..control.design import Design
 from ..model.names import STATE_NAMES
 from .claims import fmt, when

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..config.schema import ResonatorWeight
+from ..config.weights import ResonatorWeight
 from .claims import Claim, count_verdicts, fmt, render_claims, when
 from .evidence import force_offset_gain, mean_window_thrust, reference_response, right_half_plane_real_zero, \
     window_offset, window_stats

@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..config.schema import CircleReference, ExperimentConfig, SetpointReference
+from ..config.reference import CircleReference, SetpointReference
+from ..config.schema import ExperimentConfig
 from ..model.names import IDX
 
 if TYPE_CHECKING:  # only a type here: reading metric tables need not import numba

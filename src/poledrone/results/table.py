@@ -19,7 +19,9 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
-from ..config.schema import CircleReference, ExperimentConfig, RotorActuators, SetpointReference
+from ..config.reality import RotorActuators
+from ..config.reference import CircleReference, SetpointReference
+from ..config.schema import ExperimentConfig
 from ..config.loader import format_value
 from .metrics import OBSERVED, Metrics
 

@@ -14,7 +14,8 @@ import math
 
 import numpy as np
 
-from ..config.schema import DisturbanceConfig, whole_steps
+from ..config.reality import DisturbanceConfig
+from ..config.simulation import whole_steps
 from .layout import N_FORCE, N_PUSH_COLS, PUSH_J, PUSH_STEP, PUSH_TO_POLE
 
 

@@ -22,7 +22,9 @@ from functools import cached_property
 
 import numpy as np
 
-from ..config.schema import ExperimentConfig, IdealActuators, RotorActuators, whole_steps
+from ..config.reality import IdealActuators, RotorActuators
+from ..config.schema import ExperimentConfig
+from ..config.simulation import whole_steps
 from ..control.design import Design
 from ..control.loop import zoh
 from ..model.names import IDX, N_STATES

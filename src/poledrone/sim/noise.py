@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.names import STATE_NAMES
-from ..config.schema import NoiseConfig
+from ..config.simulation import NoiseConfig
 
 
 @dataclass(frozen=True)

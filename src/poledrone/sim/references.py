@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config.schema import CircleReference, SetpointReference
+from ..config.reference import CircleReference, SetpointReference
 
 
 def reference_positions(reference: SetpointReference | CircleReference, t: np.ndarray) -> np.ndarray:

@@ -6,7 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config.schema import ExperimentConfig, RotorActuators
+from ..config.reality import RotorActuators
+from ..config.schema import ExperimentConfig
 from ..control.design import Design
 from ..model.names import N_STATES, STATE_NAMES
 from .layout import (

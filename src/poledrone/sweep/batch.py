@@ -26,7 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..config.schema import ExperimentConfig, SimulationConfig
+from ..config.schema import ExperimentConfig
+from ..config.simulation import SimulationConfig
 from ..config.loader import resolved_dict, validate
 from ..results.table import DESIGN_FAILED, SIMULATION_FAILED, Row
 

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 from typing import Sequence
 
 from ..config.loader import ConfigError, resolved_dict
-from ..config.schema import ExperimentConfig, SweepConfig
+from ..config.schema import ExperimentConfig
+from ..config.simulation import SweepConfig
 from ..control.margins import SWEEP_MARGINS
 from ..results.table import applicable_metrics, columns
 from .batch import _structure
