@@ -734,3 +734,31 @@ print(first, second)
     first, second = map(int, out.stdout.split())
     assert first >= 20  # 48 MB: at least 24 huge pages (or 11 719 small ones)
     assert (second < first / 4) if keep else (second > first / 2)
+
+
+def test_plan_counts_each_points_run_warnings():
+    """The warnings ``poledrone run`` gives a point, counted over the sweep's points."""
+    plan = plan_sweep(short(duration=2.5), grid=["simulation.dt=0.001,0.02,0.025"])
+    assert [n for _, n in plan.warnings] == [1, 1]
+    assert plan.warning_lines() == (
+        "1 of 3 points: simulation.dt = 0.02 s is coarser than 0.01 s: the traces, the pole and bounds checks "
+        "and every metric see the run only every dt",
+        "1 of 3 points: simulation.dt = 0.025 s is coarser than 0.01 s: the traces, the pole and bounds checks "
+        "and every metric see the run only every dt",
+    )
+    thin = plan_sweep(short(duration=2.0), grid=["simulation.metrics_from=1.99,1.995", "plant.mass=0.5,0.6"])
+    assert [line.split(":")[0] for line in thin.warning_lines()] == ["2 of 4 points", "2 of 4 points"]
+    assert all("fewer than 20" in line for line, _ in thin.warnings)
+    assert plan_sweep(short(duration=2.0), grid=["plant.mass=0.5,0.6"]).warnings == ()
+
+
+def test_cli_sweep_says_the_points_warnings_on_stderr(tmp_path):
+    r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=0.5,0.6", "--out", tmp_path / "coarse",
+               "--workers", "1", "--set", "simulation.duration=2", "--set", "simulation.dt=0.02")
+    assert r.exit_code == 0, r.output
+    assert r.stderr.count("warning:") == 1
+    assert "warning: every point: simulation.dt = 0.02 s is coarser than 0.01 s" in r.stderr
+    assert "warning" not in r.stdout
+    r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=0.5,0.6", "--out", tmp_path / "fine",
+               "--workers", "1", "--set", "simulation.duration=0.5")
+    assert r.exit_code == 0 and "warning" not in r.stderr, r.output

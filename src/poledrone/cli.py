@@ -209,7 +209,7 @@ def sweep(
                            seed=seed, margins=margins)
     _announce_compilation()
     try:
-        outcome = run_sweep(_load(config, set_), options=options)
+        outcome = run_sweep(_load(config, set_), options=options, warn=lambda line: err(f"warning: {line}"))
     except SweepInterrupted as exc:
         fail(130, str(exc))
     for line in outcome.summary_lines(rank_by=rank_by):

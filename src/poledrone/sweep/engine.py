@@ -30,7 +30,7 @@ from collections.abc import Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 from ..config.loader import ConfigError
 from ..config.schema import ExperimentConfig
@@ -163,7 +163,8 @@ class SweepOutcome:
 
 
 # --------------------------------------------------------------------------- run
-def run_sweep(config: ExperimentConfig, *, options: SweepOptions = SweepOptions(), reporter=None) -> SweepOutcome:
+def run_sweep(config: ExperimentConfig, *, options: SweepOptions = SweepOptions(), reporter=None,
+              warn: Callable[[str], None] | None = None) -> SweepOutcome:
     """Run (or resume) a sweep and return its outcome.
 
     Parameters
@@ -171,6 +172,8 @@ def run_sweep(config: ExperimentConfig, *, options: SweepOptions = SweepOptions(
     config : base config; its ``sweep`` section is the grid, extended by ``options.grid``
     options : how to run it (:class:`SweepOptions`)
     reporter : progress (``start``/``done``/``stop``); default :func:`reporter_for` stdout
+    warn : called with each line of :meth:`SweepPlan.warning_lines` once the plan is valid, before
+        anything runs (the CLI prints them on stderr); they are in the outcome's plan either way
 
     Raises
     ------
@@ -183,6 +186,8 @@ def run_sweep(config: ExperimentConfig, *, options: SweepOptions = SweepOptions(
     if options.rank_by not in plan.metric_columns:
         raise ConfigError([f"--rank-by {options.rank_by}: not a metric of this sweep "
                            f"(one of {', '.join(plan.metric_columns)})"])
+    for line in plan.warning_lines() if warn is not None else ():
+        warn(line)
     out_dir = options.out if options.out is not None else SWEEPS_DIR / plan.name
     t0 = time.perf_counter()
     with Interrupts() as interrupts, owned_folder(out_dir):

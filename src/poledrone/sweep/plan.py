@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
+from ..config.checks import run_warnings
 from ..config.loader import ConfigError, resolved_dict
 from ..config.schema import ExperimentConfig
 from ..config.simulation import SweepConfig
@@ -35,6 +36,8 @@ class SweepPlan:
     seed : the seed random axes were drawn with
     points : one per distinct point, grid order (ids and values kept; ``points[i].config`` rebuilt on demand)
     header : the table's columns
+    warnings : each suspicious choice a point makes (:func:`poledrone.config.checks.run_warnings`, the
+        warnings ``poledrone run`` gives) and how many distinct points make it, in grid order
     """
 
     name: str
@@ -45,11 +48,18 @@ class SweepPlan:
     seed: int
     points: PointSet
     header: tuple[str, ...]
+    warnings: tuple[tuple[str, int], ...] = ()
 
     @property
     def monte_carlo(self) -> bool:
         """Some axis holds random draws: the sweep ends with a summary."""
         return any(a.drawn for a in self.axes)
+
+    def warning_lines(self) -> tuple[str, ...]:
+        """One line per warning: how many of the points make that choice, and the warning."""
+        total = len(self.points)
+        return tuple(f"{'every point' if n == total else f'{n} of {total} points'}: {line}"
+                     for line, n in self.warnings)
 
     @property
     def metric_columns(self) -> tuple[str, ...]:
@@ -79,10 +89,14 @@ def plan_sweep(config: ExperimentConfig, *, grid: Sequence[str] = (), zip_: bool
     data.pop("sweep", None)
     kinds: dict[tuple[str, ...], ExperimentConfig] = {}  # one config per distinct set of metrics: the columns
 
+    warned: dict[str, int] = {}  # warning line -> points that make the choice
+
     def visit(point: ExperimentConfig) -> None:
         kinds.setdefault(applicable_metrics(point), point)
+        for line in run_warnings(point):
+            warned[line] = warned.get(line, 0) + 1
 
     points = validate_points(data, expand(axes, zip_=zip_ or section.zip), group=_structure, visit=visit)
     header = columns([a.key for a in axes], kinds.values(), extra=SWEEP_MARGINS if margins else ())
     return SweepPlan(name=config.name, base=base, base_id=config_id(base), axes=axes,
-                     zip=zip_ or section.zip, seed=seed, points=points, header=header)
+                     zip=zip_ or section.zip, seed=seed, points=points, header=header, warnings=tuple(warned.items()))
