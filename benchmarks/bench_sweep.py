@@ -162,7 +162,7 @@ def run(args, out: Path) -> int:
         return time.perf_counter() - t0, resp
 
     # untimed: the first call loads the compiled derivative and python-control's solver path, a
-    # one-time cost (up to a second) that would otherwise inflate the first timed run
+    # one-time cost (one to a few seconds here) that would otherwise inflate the first timed run
     warm_up, _ = reference_run(plan.points[0].config, T[:101])
     print(f"python-control input_output_response (defaults: RK45 rtol 1e-3 atol 1e-6) on the first {k} points "
           f"(after an untimed {T[100]:g}-s warm-up run, {warm_up:.2f} s):")

@@ -151,6 +151,7 @@ def test_delay_breaks_the_thesis_design_beyond_its_margin():
     assert run({"controller": {"delay": 0.001}}, duration=3.0).result.status == "completed"
     r = run({"controller": {"delay": 0.01}}, duration=3.0).result
     assert r.status == "diverged" and r.end_time < 1.0
+    assert np.isfinite(r.states).all() and np.isfinite(r.filter_states).all()  # the non-finite row is not logged
 
 
 # --------------------------------------------------------------------------- disturbances

@@ -255,3 +255,31 @@ def test_too_stiff_loop_is_refused_with_a_reason():
     c = short({"observer": {"poles": [-1e9, -2e9, -5.0, -12.0]}}, duration=0.5)
     with pytest.raises(SimulationError, match="substeps"):
         simulate(c, design(c))
+
+
+def test_end_of_step_checks_judge_and_log_each_running_lane():
+    """kernel.check_and_log after step 3 (rows 0..3 logged): every state row counts for finiteness
+    (a controller state too), then the pole limit, then the bounds; a lane that stopped is left alone."""
+    from poledrone.sim import kernel
+    from poledrone.sim.layout import COMPLETED, DIVERGED, OUT_OF_BOUNDS, P_A, P_B, POLE_DROPPED, RUNNING
+
+    n_tot, nb, step = 20, 7, 3
+    X = np.full((n_tot, nb), 0.01)
+    X[17, 1] = np.nan         # a controller state
+    X[19, 2] = -np.inf        # the last row
+    X[P_A, 3], X[P_B, 3] = 0.6, 0.8   # a^2 + b^2 = 1 >= the limit
+    X[IDX["x"], 4] = 2.0      # above its bound
+    X[IDX["z"], 5] = -2.0     # below its bound
+    lim = kernel.Limits(pole_lim2=np.full(nb, 0.9), lo=np.full((16, nb), -1.0), hi=np.full((16, nb), 1.0))
+    status = np.full(nb, RUNNING, np.int64)
+    status[6] = COMPLETED     # stopped before: neither judged nor logged
+    n_valid = np.zeros(nb, np.int64)
+    n_valid[6] = 2
+    states = np.full((nb, 10, n_tot), -7.0)
+    running = kernel.check_and_log(X, step, lim, status, n_valid, states)
+    assert running == 1
+    assert_array_equal(status, [RUNNING, DIVERGED, DIVERGED, POLE_DROPPED, OUT_OF_BOUNDS, OUT_OF_BOUNDS, COMPLETED])
+    assert_array_equal(n_valid[1:], [step + 1, step + 1, step + 2, step + 2, step + 2, 2])
+    for b in (0, 3, 4, 5):  # running or stopped at this row: the row is logged
+        assert_array_equal(states[b, step + 1], X[:, b])
+    assert (states[6] == -7.0).all() and (states[:, step + 2:] == -7.0).all()

@@ -89,9 +89,10 @@ def rhs_coupled(x, u, p, f_ext, out):
 def rhs_lanes(x, u, p, f_ext, out, trig, b0, b1):
     """dx/dt of the drone + rigid pole for lanes (columns) b0..b1-1: plain code for numba.
 
-    The lane is the last axis of every array, so a compiled caller's loop over the lanes
-    becomes SIMD arithmetic across them.  The trigonometric functions come first, in a loop of
-    their own (library calls do not vectorize).  A lane computes only its own branch of the
+    The lane is the last axis of every array (the layout of the compiled kernel's batches).  The
+    trigonometric functions come first, in a loop of their own.  The compiled loop over the lanes
+    is scalar (its divisions and the many arrays it reads leave the compiler no profitable
+    vectorization: forcing it measured no faster).  A lane computes only its own branch of the
     pole's equations (``m_p == 0``: the massless one); its arithmetic is the same, operation for
     operation, whatever the other lanes hold.
 

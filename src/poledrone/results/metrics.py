@@ -12,7 +12,8 @@ set-point ones included.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+import dataclasses
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -66,7 +67,7 @@ class Metrics:
     def as_dict(self) -> dict:
         """Metrics as a mapping, absent (None) entries dropped (nested mappings copied)."""
         # not dataclasses.asdict: its recursive deep copy cost a sweep 0.1 ms per point
-        values = ((f.name, getattr(self, f.name)) for f in fields(self))
+        values = ((f.name, getattr(self, f.name)) for f in dataclasses.fields(self))
         return {k: dict(v) if isinstance(v, dict) else v for k, v in values if v is not None}
 
     def flat(self) -> dict:
