@@ -283,3 +283,37 @@ def test_end_of_step_checks_judge_and_log_each_running_lane():
     for b in (0, 3, 4, 5):  # running or stopped at this row: the row is logged
         assert_array_equal(states[b, step + 1], X[:, b])
     assert (states[6] == -7.0).all() and (states[:, step + 2:] == -7.0).all()
+
+
+def test_prepare_many_is_prepare_of_each_point():
+    """The batched stability pre-check gives every loop the fastest mode it has alone, bit for bit
+    (one design or one per point, two structures in one call; a point that cannot be prepared gets
+    its exception in its place: tests/test_sweep.py, a failing loop)."""
+    import poledrone.sim.simulate as sim
+    from poledrone.sim.simulate import SimulationError, prepare, prepare_many
+
+    fixed = [short({"design_plant": {"mass": 0.5}, "plant": {"mass": m}}, duration=0.2) for m in (0.4, 0.55)]
+    own = [short({"plant": {"mass": m}}, duration=0.2) for m in (0.45, 0.6)]
+    observed = [short({"observer": {"poles": [-1.0, -2.0, -5.0, -12.0]}, "plant": {"mass": m}}, duration=0.2)
+                for m in (0.5, 0.52)]
+    stiff = short({"observer": {"poles": [-1e9, -2e9, -5e9, -1.2e10]}}, duration=0.2)
+    configs = [fixed[0], observed[0], own[0], stiff, fixed[1], own[1], observed[1]]
+    items = [(c, design(c)) for c in configs]
+    runs = prepare_many(items)
+    for (c, d), run in zip(items, runs):
+        try:
+            alone = prepare(c, d)
+        except SimulationError as exc:
+            assert isinstance(run, SimulationError) and str(run) == str(exc)
+            continue
+        assert run.fastest_mode == alone.fastest_mode and run.substeps == alone.substeps
+    assert runs[3].substeps > 1000  # the stiff loop: prepared, refused when simulated
+
+    def broken(mats):
+        raise np.linalg.LinAlgError("eigenvalues did not converge")
+
+    # the batched call failing for a group: each of its loops is checked alone
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sim, "fastest_modes", broken)
+        again = prepare_many(items[:3])
+    assert [r.fastest_mode for r in again] == [r.fastest_mode for r in runs[:3]]

@@ -255,13 +255,13 @@ def test_prepare_simulate_metrics_and_trace_errors_are_rows(tmp_path, monkeypatc
     def mass(config):
         return round(config.plant.mass, 3)
 
-    prepare, simulate_prepared = poledrone.sim.simulate.prepare, poledrone.sim.simulate.simulate_prepared
+    loop_matrices, simulate_prepared = poledrone.sim.simulate.loop_matrices, poledrone.sim.simulate.simulate_prepared
     compute_metrics, write_run = poledrone.results.metrics.compute_metrics, poledrone.results.runfile.write_run
 
-    def bad_prepare(config, d):
+    def bad_loop(config, d):
         if mass(config) == 0.6:
             raise RuntimeError("no\nloop")
-        return prepare(config, d)
+        return loop_matrices(config, d)
 
     def bad_simulate(runs, **kw):
         if any(mass(r.config) == 0.7 for r in runs):
@@ -278,7 +278,7 @@ def test_prepare_simulate_metrics_and_trace_errors_are_rows(tmp_path, monkeypatc
             raise OSError(28, "No space left on device")
         return write_run(path, config=config, **kw)
 
-    monkeypatch.setattr(poledrone.sim.simulate, "prepare", bad_prepare)
+    monkeypatch.setattr(poledrone.sim.simulate, "loop_matrices", bad_loop)
     monkeypatch.setattr(poledrone.sim.simulate, "simulate_prepared", bad_simulate)
     monkeypatch.setattr(poledrone.results.metrics, "compute_metrics", bad_metrics)
     monkeypatch.setattr(poledrone.results.runfile, "write_run", bad_write)

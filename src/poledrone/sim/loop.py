@@ -213,17 +213,18 @@ def lanes(mats: list[LoopMatrices]) -> dict:
     )
 
 
-def _tiled(m: LoopMatrices, k: int) -> dict:
-    """The loop copied into k lanes: plant, controller, actuators, limits and a push table with no
-    push (the run's type of table, so both use one compiled integrator); the caller supplies the
-    states, noise and force."""
-    one = m.one_lane
-    tile = lambda a: np.ascontiguousarray(np.repeat(a, k, axis=-1))
-    # the controller's values stay one column: every lane flies the same design
-    C = one["C"]._replace(ustar=tile(one["C"].ustar), observer_feedback=tile(one["C"].observer_feedback))
-    pushes = None if one["pushes"] is None else np.zeros((k, 0, one["pushes"].shape[2]))
-    return dict(P=tile(one["P"]), C=C, A=kernel.Actuators(*(tile(a) for a in one["A"])),
-                L=kernel.Limits(*(tile(a) for a in one["L"])), pushes=pushes)
+def _repeated(a: dict, k: int) -> dict:
+    """A batch's kernel arguments (:func:`lanes`) with each lane repeated k times (lane b becomes lanes
+    b k .. b k + k - 1): plant, controller, actuators, limits and a push table with no push (the
+    run's type of table, so both use one compiled integrator); the caller supplies the states, noise
+    and force."""
+    rep = lambda x: np.ascontiguousarray(np.repeat(x, k, axis=-1))
+    C = a["C"]
+    vals = C.vals if C.vals.shape[1] == 1 else rep(C.vals)  # one column: every lane flies the same design
+    pushes = None if a["pushes"] is None else np.zeros((k * a["P"].shape[1], 0, a["pushes"].shape[2]))
+    return dict(P=rep(a["P"]), C=C._replace(ustar=rep(C.ustar), vals=vals, observer_feedback=rep(C.observer_feedback)),
+                A=kernel.Actuators(*(rep(x) for x in a["A"])), L=kernel.Limits(*(rep(x) for x in a["L"])),
+                pushes=pushes)
 
 
 def closed_loop_derivative(m: LoopMatrices, X: np.ndarray, *, ref: np.ndarray, noise16: np.ndarray,
@@ -258,12 +259,18 @@ def slopes(m: LoopMatrices, X: np.ndarray, *, noise16: np.ndarray, force: np.nda
     :func:`closed_loop_derivative`: a sampled controller's command frozen at du = 0 (the
     schedule's sample_every = -1), the command in flight of a delay du = 0.
     """
+    k = X.shape[1]
+    return _slopes(m, _repeated(m.one_lane, k), X, noise16=noise16,
+                   force=np.repeat(np.asarray(force, float)[:, None], k, axis=1))
+
+
+def _slopes(m: LoopMatrices, a: dict, X: np.ndarray, *, noise16: np.ndarray, force: np.ndarray) -> np.ndarray:
+    """:func:`slopes` for lanes ``a`` (k of them, loops of ``m``'s structure): force (3, k) N per lane."""
     n, k = X.shape
-    a = _tiled(m, k)
-    a["X"] = np.array(X, dtype=float, order="C")  # integrated in place (zero steps: unchanged)
-    a["force"] = np.ascontiguousarray(np.repeat(np.asarray(force, float)[None, :, None], k, axis=2))
-    a["N"] = kernel.Noise(values=np.ascontiguousarray(np.repeat(np.asarray(noise16, float)[None, :, None], k, axis=2)),
-                          channels=np.arange(N_STATES, dtype=np.int64), sample_times=np.ones(N_STATES))
+    a = dict(a, X=np.array(X, dtype=float, order="C"),  # integrated in place (zero steps: unchanged)
+             force=np.ascontiguousarray(np.asarray(force, float)[None, :, :]),
+             N=kernel.Noise(values=np.ascontiguousarray(np.repeat(np.asarray(noise16, float)[None, :, None], k, axis=2)),
+                            channels=np.arange(N_STATES, dtype=np.int64), sample_times=np.ones(N_STATES)))
     sz = schedule(m, nsub=1, nsteps=0)._replace(sample_every=-1 if m.sample_every > 0 else 0)
     out = np.empty((n, k))
     kernel.integrate(ref=np.zeros((1, 3)), dt=1.0, sz=sz, w=work(sz=sz, n_tot=n, nb=k), states=np.empty((k, 1, n)),
@@ -278,18 +285,37 @@ def fastest_mode(m: LoopMatrices) -> float:
 
     Returns inf when the linearization is not finite (the caller refuses such a loop).
     """
-    X0 = m.x0
-    n = X0.size
-    dx = 1e-6 * np.maximum(1.0, np.abs(X0))
-    cols = np.repeat(X0[:, None], 2 * n, axis=1)
-    cols[np.arange(n), np.arange(n)] += dx       # columns 0..n-1: X0 + dx_k e_k
-    cols[np.arange(n), n + np.arange(n)] -= dx   # columns n..2n-1: X0 - dx_k e_k
-    f = slopes(m, cols, noise16=np.zeros(N_STATES), force=m.force[0])
-    J = (f[:, :n] - f[:, n:]) / (2 * dx)
-    if not np.all(np.isfinite(J)):
-        return float("inf")
-    lam = np.linalg.eigvals(J)
-    return float(np.max(np.abs(lam))) if np.all(np.isfinite(lam)) else float("inf")
+    return fastest_modes([m])[0]
+
+
+def fastest_modes(mats: list[LoopMatrices]) -> list[float]:
+    """:func:`fastest_mode` of each loop, all linearized in one integration of zero steps and their
+    eigenvalues in one stacked call; the loops share their structure (:func:`lanes` takes them as
+    one batch).  Each value is the one the loop alone gives, bit for bit (a lane's arithmetic does
+    not depend on the others')."""
+    n = mats[0].x0.size
+    k = 2 * n
+    X = np.empty((n, k * len(mats)))
+    steps = []
+    for j, m in enumerate(mats):
+        X0 = m.x0
+        dx = 1e-6 * np.maximum(1.0, np.abs(X0))
+        cols = X[:, j * k:(j + 1) * k]
+        cols[:] = X0[:, None]
+        cols[np.arange(n), np.arange(n)] += dx       # columns 0..n-1: X0 + dx_k e_k
+        cols[np.arange(n), n + np.arange(n)] -= dx   # columns n..2n-1: X0 - dx_k e_k
+        steps.append(dx)
+    force = np.repeat(np.stack([m.force[0] for m in mats], axis=1), k, axis=1)
+    f = _slopes(mats[0], _repeated(mats[0].one_lane if len(mats) == 1 else lanes(mats), k), X,
+                noise16=np.zeros(N_STATES), force=force)
+    J = np.stack([(f[:, j * k:j * k + n] - f[:, j * k + n:(j + 1) * k]) / (2 * dx) for j, dx in enumerate(steps)])
+    lam_max = np.full(len(mats), np.inf)
+    finite = np.flatnonzero(np.all(np.isfinite(J), axis=(1, 2)))
+    if finite.size:
+        lams = np.linalg.eigvals(J[finite])
+        ok = np.all(np.isfinite(lams), axis=1)
+        lam_max[finite[ok]] = np.max(np.abs(lams[ok]), axis=1)
+    return [float(v) for v in lam_max]
 
 
 def substeps_for(lam_max: float, dt: float) -> int:
@@ -306,4 +332,4 @@ def substeps_for(lam_max: float, dt: float) -> int:
 
 
 __all__ = ["LoopMatrices", "MAX_SUBSTEPS", "STABILITY_LIMIT", "SimulationError",
-           "closed_loop_derivative", "fastest_mode", "lanes", "loop_matrices", "schedule", "slopes", "substeps_for", "zoh"]
+           "closed_loop_derivative", "fastest_mode", "fastest_modes", "lanes", "loop_matrices", "schedule", "slopes", "substeps_for", "zoh"]

@@ -30,13 +30,13 @@ from .blocks import work
 from .layout import N_SIG
 from .loop import (
     MAX_SUBSTEPS, STABILITY_LIMIT, LoopMatrices, SimulationError, closed_loop_derivative, fastest_mode,
-    lanes, loop_matrices, schedule, substeps_for,
+    fastest_modes, lanes, loop_matrices, schedule, substeps_for,
 )
 from .references import reference_positions
 from .result import ESTIMATE_NAMES, SimResult, build_result, log_grid
 
 __all__ = ["ESTIMATE_NAMES", "MAX_SUBSTEPS", "STABILITY_LIMIT", "LoopMatrices", "PreparedRun", "SimResult",
-           "SimulationError", "closed_loop_derivative", "fastest_mode", "loop_matrices", "prepare", "simulate",
+           "SimulationError", "closed_loop_derivative", "fastest_mode", "loop_matrices", "prepare", "prepare_many", "simulate",
            "simulate_batch", "simulate_prepared", "substeps_for"]
 
 
@@ -71,9 +71,40 @@ def prepare(config: ExperimentConfig, design: Design) -> PreparedRun:
     SimulationError : the loop's fastest mode is not finite (stability cannot be established)
     """
     loop = loop_matrices(config, design)
-    lam = fastest_mode(loop)
+    return _prepared(config, design, loop, fastest_mode(loop))
+
+
+def _prepared(config: ExperimentConfig, design: Design, loop: LoopMatrices, lam: float) -> PreparedRun:
     return PreparedRun(config=config, design=design, loop=loop, fastest_mode=lam,
                        substeps=substeps_for(lam, config.simulation.dt))
+
+
+def prepare_many(items: list[tuple[ExperimentConfig, Design]]) -> list[PreparedRun | Exception]:
+    """:func:`prepare` of each (config, design), the stability pre-checks of the loops that share a
+    structure linearized in one integration (:func:`~poledrone.sim.loop.fastest_modes`: the same
+    values); a pair that fails gives, in its place, the exception :func:`prepare` would raise."""
+    out: list[PreparedRun | Exception | None] = [None] * len(items)
+    loops: dict[int, LoopMatrices] = {}
+    groups: dict[tuple, list[int]] = {}
+    for i, (config, design) in enumerate(items):
+        try:
+            loops[i] = loop_matrices(config, design)
+        except Exception as exc:
+            out[i] = exc
+            continue
+        groups.setdefault(_group_key(config, loops[i]), []).append(i)
+    for members in groups.values():
+        try:
+            lams: list[float | None] = list(fastest_modes([loops[i] for i in members]))
+        except Exception:  # a loop the batched pre-check cannot take: each alone, so that only it fails
+            lams = [None] * len(members)
+        for i, lam in zip(members, lams):
+            config, design = items[i]
+            try:
+                out[i] = _prepared(config, design, loops[i], fastest_mode(loops[i]) if lam is None else lam)
+            except Exception as exc:
+                out[i] = exc
+    return out
 
 
 def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None) -> list[SimResult]:
@@ -121,8 +152,14 @@ def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None) -
 
 
 def simulate_batch(items: list[tuple[ExperimentConfig, Design]], *, substeps: int | None = None) -> list[SimResult]:
-    """Simulate (config, design) pairs that share shapes, reference, dt and duration in one call."""
-    return simulate_prepared([prepare(c, d) for c, d in items], substeps=substeps)
+    """Simulate (config, design) pairs that share shapes, reference, dt and duration in one call.
+
+    Raises what :func:`prepare` raises for the first pair that cannot be prepared."""
+    runs = prepare_many(items)
+    for run in runs:
+        if isinstance(run, Exception):
+            raise run
+    return simulate_prepared(runs, substeps=substeps)
 
 
 def simulate(config: ExperimentConfig, design: Design) -> SimResult:

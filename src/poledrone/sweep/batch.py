@@ -179,7 +179,7 @@ def run_batch(batch: Batch) -> list[Row]:
     leaves the batch.
     """
     from ..control.design import DesignError, analyse_plant, design
-    from ..sim.simulate import SimulationError, prepare
+    from ..sim.simulate import SimulationError, prepare_many
 
     rows: dict[str, Row] = {}
     groups: dict[tuple, list] = {}
@@ -187,6 +187,7 @@ def run_batch(batch: Batch) -> list[Row]:
     designs: dict[str, Any] = {}  # points that differ only in the flown plant share one design
     margins: dict[str, tuple] = {}  # and its margins (--margins)
     extra: dict[str, tuple] = {}  # task id -> its design's margin cells
+    designed: list[tuple[Task, ExperimentConfig, Any]] = []  # the points whose design succeeded
     for task in batch.tasks:
         try:
             config = validate(task.config, source=f"sweep point {task.id}")
@@ -205,11 +206,12 @@ def run_batch(batch: Batch) -> list[Row]:
             rows[task.id] = Row(id=task.id, values=task.values, status=DESIGN_FAILED,
                                 error=_error(exc, plain=(DesignError,)))
             continue
-        try:
-            run = prepare(config, d)
-        except Exception as exc:
+        designed.append((task, config, d))
+    # the loops and their stability pre-checks, those of one structure in one integration
+    for (task, _, _), run in zip(designed, prepare_many([(config, d) for _, config, d in designed])):
+        if isinstance(run, Exception):
             rows[task.id] = Row(id=task.id, values=task.values, status=SIMULATION_FAILED,
-                                error=_error(exc, plain=(SimulationError,)))
+                                error=_error(run, plain=(SimulationError,)))
             continue
         groups.setdefault(run.batch_key, []).append((task, run))
     for members in groups.values():
