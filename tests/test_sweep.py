@@ -762,3 +762,52 @@ def test_cli_sweep_says_the_points_warnings_on_stderr(tmp_path):
     r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=0.5,0.6", "--out", tmp_path / "fine",
                "--workers", "1", "--set", "simulation.duration=0.5")
     assert r.exit_code == 0 and "warning" not in r.stderr, r.output
+
+
+def test_a_shared_design_is_computed_once_per_sweep(tmp_path, monkeypatch):
+    """Points that fly one design (a fixed design plant, the flown mass swept) get it from the sweep:
+    designed once however many batches they fill, with the rows of points that design for themselves."""
+    import poledrone.control.design as cd
+
+    calls = []
+    real = cd.design
+
+    def counting(config, **kw):
+        calls.append(config.plant.mass)
+        return real(config, **kw)
+
+    monkeypatch.setattr(cd, "design", counting)
+    base = short({"design_plant": {"mass": 0.5}}, duration=0.3)
+    grid = ["plant.mass=0.44,0.47,0.5,0.53,0.56,0.59"]
+    sweep(base, tmp_path / "shared", grid=grid, batch_size=2)
+    assert len(calls) == 1
+    calls.clear()
+    # the same points one batch each, designed in each batch: equal rows
+    from poledrone.sweep.batch import Batch, Task, run_batch
+    plan = plan_sweep(base, grid=grid)
+    alone = {}
+    for k in range(len(plan.points)):
+        row, = run_batch(Batch(tasks=(Task(id=plan.points.ids[k], values=plan.points.values[k],
+                                           config=plan.points.data(k)),), traces_dir=str(tmp_path), save_traces="none"))
+        alone[row.id] = (row.status, row.metrics)
+    assert len(calls) == len(plan.points)
+    shared = {r["id"]: r for r in table(tmp_path / "shared").values()}
+    for pid, (status, metrics) in alone.items():
+        assert shared[pid]["status"] == status
+        for name, value in metrics:
+            if isinstance(value, float):
+                assert float(shared[pid][name]) == value or (math.isnan(value) and shared[pid][name] in ("", "nan")), name
+            else:
+                assert shared[pid][name] == str(value), name
+    # every point its own design: nothing designed before the batches
+    calls.clear()
+    sweep(short(duration=0.3), tmp_path / "own", grid=["plant.mass=0.44,0.47,0.5"], batch_size=2)
+    assert sorted(calls) == [0.44, 0.47, 0.5]
+
+
+def test_a_shared_design_that_fails_is_reported_by_each_point(tmp_path):
+    base = short({"design_plant": {"mass": 0.5}}, duration=0.3)
+    sweep(base, tmp_path / "s", grid=[f"{GAIN_X}=0", "plant.mass=0.45,0.5,0.55"], batch_size=1)
+    rows = table(tmp_path / "s").values()
+    assert [r["status"] for r in rows] == ["design_failed"] * 3
+    assert all("not detectable" in r["error"] for r in rows)

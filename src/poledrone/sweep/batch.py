@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -51,6 +52,7 @@ class Batch:
     traces_dir: str
     save_traces: str
     margins: bool = False  # add the design's delay and motor-lag margins to each row
+    designs: tuple[tuple[str, Any], ...] = ()  # (design_id, Design): computed once by the sweep, shared
 
 
 def warm() -> None:
@@ -184,14 +186,14 @@ def run_batch(batch: Batch) -> list[Row]:
     rows: dict[str, Row] = {}
     groups: dict[tuple, list] = {}
     plants: dict[Any, Any] = {}  # design plant -> its analysis, shared by the designs on it
-    designs: dict[str, Any] = {}  # points that differ only in the flown plant share one design
+    designs: dict[str, Any] = dict(batch.designs)  # points that differ only in the flown plant share one design
     margins: dict[str, tuple] = {}  # and its margins (--margins)
     extra: dict[str, tuple] = {}  # task id -> its design's margin cells
     designed: list[tuple[Task, ExperimentConfig, Any]] = []  # the points whose design succeeded
     for task in batch.tasks:
         try:
             config = validate(task.config, source=f"sweep point {task.id}")
-            key = design_key(config)
+            key = design_id(config)
             if key not in designs:
                 params = config.model_plant.params()
                 if params not in plants:
@@ -285,6 +287,11 @@ def design_key(config: ExperimentConfig) -> str:
     return json.dumps([None if m is None else m.model_dump(mode="json") for m in parts], sort_keys=True)
 
 
+def design_id(config: ExperimentConfig) -> str:
+    """A short label of :func:`design_key` (sha256, 16 hex digits): points with equal labels fly one design."""
+    return hashlib.sha256(design_key(config).encode("utf-8")).hexdigest()[:16]
+
+
 def _shape(value: Any) -> Any:
     """A config subtree with numbers blanked: what decides the loop's matrix shapes."""
     if isinstance(value, dict):
@@ -307,13 +314,34 @@ class Batches:
     """A sweep's batches, built one at a time as they are iterated (``len`` is known up front).
 
     Points are grouped by their plan group (the structure :func:`_structure` labels) in order of
-    first appearance, and each group is cut into batches of ``size`` points, in plan order.
+    first appearance, and each group is cut into batches of ``size`` points, in plan order.  A
+    design that several points to run fly (a Monte Carlo over the flown plant) is computed here,
+    once, when the first batch that needs it is built, and goes with every batch that does; a
+    design that fails here is left to the workers, whose rows then say why.
     """
 
     def __init__(self, points, groups: list[list[int]], sizes: list[int], *, traces_dir: str, save_traces: str,
                  margins: bool):
         self.points, self.groups, self.sizes = points, groups, sizes
         self.traces_dir, self.save_traces, self.margins = traces_dir, save_traces, margins
+        self.flown: dict[int, int] = {}  # design index -> points to run that fly it
+        for members in groups:
+            for k in members:
+                d = points.designs[k]
+                self.flown[d] = self.flown.get(d, 0) + 1
+        self.shared: dict[int, Any] = {}  # design index -> its Design (None: it failed here)
+
+    def _shared(self, members: list[int]) -> tuple[tuple[str, Any], ...]:
+        """The designs the batch's points share with other points: (design_id, Design)."""
+        points, out = self.points, []
+        for d in dict.fromkeys(points.designs[k] for k in members):
+            if self.flown[d] < 2:
+                continue
+            if d not in self.shared:
+                self.shared[d] = _design_once(points.config(next(k for k in members if points.designs[k] == d)))
+            if self.shared[d] is not None:
+                out.append((points.design_keys[d], self.shared[d]))
+        return tuple(out)
 
     def __len__(self) -> int:
         return sum(math.ceil(len(members) / size) for members, size in zip(self.groups, self.sizes))
@@ -325,7 +353,17 @@ class Batches:
                 tasks = tuple(Task(id=points.ids[k], values=points.values[k], config=points.data(k))
                               for k in members[i:i + size])
                 yield Batch(tasks=tasks, traces_dir=self.traces_dir, save_traces=self.save_traces,
-                            margins=self.margins)
+                            margins=self.margins, designs=self._shared(members[i:i + size]))
+
+
+def _design_once(config: ExperimentConfig):
+    """The design of ``config``, or None if it fails (the workers then design, and report, it)."""
+    from ..control.design import analyse_plant, design
+
+    try:
+        return design(config, plant=analyse_plant(config.model_plant.params()))
+    except Exception:
+        return None
 
 
 def make_batches(points, *, workers: int, batch_size: int | None, traces_dir: Path,

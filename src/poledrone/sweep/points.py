@@ -76,17 +76,22 @@ class PointSet(Sequence[Point]):
     values : (n,) ((key, value), ...) per point, axis order
     groups : (n,) index into ``group_keys`` per point
     group_keys : the distinct group keys, in order of first appearance
+    designs : (n,) index into ``design_keys`` per point: points with one index fly one design
+    design_keys : the distinct design labels, in order of first appearance
     """
 
-    __slots__ = ("_base", "ids", "values", "groups", "group_keys")
+    __slots__ = ("_base", "ids", "values", "groups", "group_keys", "designs", "design_keys")
 
     def __init__(self, base: dict[str, Any], ids: tuple[str, ...], values: tuple[tuple[tuple[str, Any], ...], ...],
-                 groups: tuple[int, ...], group_keys: tuple[Hashable, ...]):
+                 groups: tuple[int, ...], group_keys: tuple[Hashable, ...], designs: tuple[int, ...] = (),
+                 design_keys: tuple[Hashable, ...] = ()):
         self._base = base
         self.ids = ids
         self.values = values
         self.groups = groups
         self.group_keys = group_keys
+        self.designs = designs or (0,) * len(ids)
+        self.design_keys = design_keys or (None,)
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -112,11 +117,13 @@ class PointSet(Sequence[Point]):
 
 def validate_points(base: dict[str, Any], combos: Sequence[tuple[tuple[str, Any], ...]], *,
                     group: Callable[[ExperimentConfig], Hashable] = lambda config: None,
+                    design: Callable[[ExperimentConfig], Hashable] = lambda config: None,
                     visit: Callable[[ExperimentConfig], None] = lambda config: None) -> PointSet:
     """Apply each combination to ``base`` (a resolved config, no ``sweep``) and validate it; collect every problem.
 
     Duplicate points (same id) keep the first occurrence.  ``group(config)`` labels each
-    distinct point (what batches it may share); ``visit(config)`` sees each distinct point's
+    distinct point (what batches it may share), ``design(config)`` the design it flies (points
+    with equal labels share one); ``visit(config)`` sees each distinct point's
     config once (e.g. to collect the table's columns); neither config is kept.
 
     Raises
@@ -127,6 +134,8 @@ def validate_points(base: dict[str, Any], combos: Sequence[tuple[tuple[str, Any]
     values: list[tuple[tuple[str, Any], ...]] = []
     groups: list[int] = []
     keys: dict[Hashable, int] = {}
+    designs: list[int] = []
+    design_keys: dict[Hashable, int] = {}
     seen: set[str] = set()
     problems: list[str] = []
     total = len(combos)
@@ -148,11 +157,12 @@ def validate_points(base: dict[str, Any], combos: Sequence[tuple[tuple[str, Any]
         ids.append(pid)
         values.append(tuple(combo))
         groups.append(keys.setdefault(group(config), len(keys)))
+        designs.append(design_keys.setdefault(design(config), len(design_keys)))
         visit(config)
     if problems:
         shown = problems[:MAX_PROBLEMS]
         if len(problems) > MAX_PROBLEMS:
             shown.append(f"... and {len(problems) - MAX_PROBLEMS} more problems")
         raise ConfigError(shown)
-    return PointSet(base, tuple(ids), tuple(values), tuple(groups), tuple(keys))
+    return PointSet(base, tuple(ids), tuple(values), tuple(groups), tuple(keys), tuple(designs), tuple(design_keys))
 
