@@ -799,10 +799,6 @@ def test_a_shared_design_is_computed_once_per_sweep(tmp_path, monkeypatch):
                 assert float(shared[pid][name]) == value or (math.isnan(value) and shared[pid][name] in ("", "nan")), name
             else:
                 assert shared[pid][name] == str(value), name
-    # every point its own design: nothing designed before the batches
-    calls.clear()
-    sweep(short(duration=0.3), tmp_path / "own", grid=["plant.mass=0.44,0.47,0.5"], batch_size=2)
-    assert sorted(calls) == [0.44, 0.47, 0.5]
 
 
 def test_a_shared_design_that_fails_is_reported_by_each_point(tmp_path):
@@ -811,3 +807,31 @@ def test_a_shared_design_that_fails_is_reported_by_each_point(tmp_path):
     rows = table(tmp_path / "s").values()
     assert [r["status"] for r in rows] == ["design_failed"] * 3
     assert all("not detectable" in r["error"] for r in rows)
+
+
+def test_batches_carry_a_design_only_when_several_batches_fly_it(tmp_path):
+    from poledrone.sweep.batching import make_batches
+
+    def batches(plan, size):
+        return list(make_batches(plan.points, workers=1, batch_size=size, traces_dir=tmp_path, save_traces="none"))
+
+    base = short({"design_plant": {"mass": 0.5}}, duration=0.3)
+    # the flown mass inner: each gain's design is flown by two adjacent points, in one batch: its worker designs it
+    inner = batches(plan_sweep(base, grid=[f"{GAIN_X}=300,500,700", "plant.mass=0.45,0.55"]), 2)
+    assert len(inner) == 3 and all(b.designs == () for b in inner)
+    # the flown mass outer: each design is flown in both batches, designed once and sent with each
+    outer = batches(plan_sweep(base, grid=["plant.mass=0.45,0.55", f"{GAIN_X}=300,500,700"]), 3)
+    assert [len(b.designs) for b in outer] == [3, 3]
+    assert all(a[0] == b[0] and a[1] is b[1] for a, b in zip(outer[0].designs, outer[1].designs))
+    # every point its own design: none sent
+    assert all(b.designs == () for b in batches(plan_sweep(short(duration=0.3), grid=["plant.mass=0.44,0.47,0.5"]), 1))
+
+
+def test_a_sweep_says_at_most_five_warning_lines():
+    # every point's window holds a different number of samples: 20 distinct warnings
+    plan = plan_sweep(short(duration=0.2), grid=["simulation.metrics_from=linspace(0.181, 0.1995, 20)"])
+    assert len(plan.warnings) >= 6
+    lines = plan.warning_lines()
+    assert len(lines) == 5 and all("fewer than 20" in line for line in lines[:4])
+    rest = plan.warnings[4:]
+    assert lines[4] == f"... and {len(rest)} more warnings of the kinds above, {sum(n for _, n in rest)} in all"

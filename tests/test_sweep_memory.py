@@ -17,7 +17,8 @@ from poledrone.config.loader import Override, apply_override, format_value, reso
 from poledrone.config.schema import ExperimentConfig
 from poledrone.results.table import iter_rows, read_header, read_rows
 from poledrone.sweep import runners
-from poledrone.sweep.batch import Batch, make_batches
+from poledrone.sweep.batch import Batch
+from poledrone.sweep.batching import make_batches
 from poledrone.sweep.engine import SweepOptions, TableRows, plan_sweep, run_sweep
 from poledrone.sweep.points import PointSet, point_data
 from poledrone.sweep.summary import summarize

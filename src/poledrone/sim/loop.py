@@ -289,10 +289,10 @@ def fastest_mode(m: LoopMatrices) -> float:
 
 
 def fastest_modes(mats: list[LoopMatrices]) -> list[float]:
-    """:func:`fastest_mode` of each loop, all linearized in one integration of zero steps and their
-    eigenvalues in one stacked call; the loops share their structure (:func:`lanes` takes them as
-    one batch).  Each value is the one the loop alone gives, bit for bit (a lane's arithmetic does
-    not depend on the others')."""
+    """:func:`fastest_mode` (rad/s, inf when not finite) of each of one or more loops, all linearized
+    in one integration of zero steps (2 n_tot lanes per loop) and their eigenvalues in one stacked
+    call; the loops share their structure (:func:`lanes` takes them as one batch).  Each value is
+    the one the loop alone gives, bit for bit (a lane's arithmetic does not depend on the others')."""
     n = mats[0].x0.size
     k = 2 * n
     X = np.empty((n, k * len(mats)))

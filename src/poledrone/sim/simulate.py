@@ -75,6 +75,8 @@ def prepare(config: ExperimentConfig, design: Design) -> PreparedRun:
 
 
 def _prepared(config: ExperimentConfig, design: Design, loop: LoopMatrices, lam: float) -> PreparedRun:
+    """The run of an assembled loop whose fastest mode ``lam`` (rad/s) is known (SimulationError if
+    it is not finite)."""
     return PreparedRun(config=config, design=design, loop=loop, fastest_mode=lam,
                        substeps=substeps_for(lam, config.simulation.dt))
 

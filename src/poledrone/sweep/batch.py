@@ -1,16 +1,16 @@
-"""The worker side of a sweep: batches of points, and the function that runs one.
+"""The worker side of a sweep: a batch of points, and the function that runs one.
 
-:func:`make_batches` groups points whose loops very likely share their structure
-(controller shape, observer, reference, dt, duration, noise layout) and cuts the groups
-into batches.  :func:`run_batch` runs in a worker: it designs every point (a
+The sweep's side (which points go together, the designs they share) is
+:mod:`poledrone.sweep.batching`.  :func:`run_batch` runs in a worker: it designs every point,
+or takes the design the batch carries for points that share one (a
 :class:`~poledrone.design.DesignError`, or any other exception of the design, becomes a
 ``design_failed`` row; a loop the simulator refuses to integrate, or any other exception
 while preparing, simulating or measuring it, a ``simulation_failed`` row: one point never
 stops the sweep), regroups the
 designed points exactly by ``simulate.PreparedRun.batch_key`` (loop structure **and** RK4 substep count), and
 integrates each group in one compiled call, so batching never changes a point's
-integration.  Tasks carry plain data (config mappings), so a batch pickles cheaply
-to a process pool or a Dask worker; :class:`Batches` builds them only as they are submitted.
+integration.  Tasks carry plain data (config mappings) and a batch at most the designs its
+points share (about 25 kB each), so it pickles cheaply to a process pool or a Dask worker.
 """
 
 from __future__ import annotations
@@ -29,11 +29,8 @@ from typing import Any
 
 from ..config.schema import ExperimentConfig
 from ..config.simulation import SimulationConfig
-from ..config.loader import resolved_dict, validate
+from ..config.loader import validate
 from ..results.table import DESIGN_FAILED, SIMULATION_FAILED, Row
-
-MAX_BATCH = 32  # points per batch: 32 lanes measured 10-20 % faster per run than 16, 64 slower (caches)
-
 
 @dataclass(frozen=True)
 class Task:
@@ -52,7 +49,7 @@ class Batch:
     traces_dir: str
     save_traces: str
     margins: bool = False  # add the design's delay and motor-lag margins to each row
-    designs: tuple[tuple[str, Any], ...] = ()  # (design_id, Design): computed once by the sweep, shared
+    designs: tuple[tuple[str, Any], ...] = ()  # (design_id, Design) shared with other batches (sweep.batching)
 
 
 def warm() -> None:
@@ -290,97 +287,3 @@ def design_key(config: ExperimentConfig) -> str:
 def design_id(config: ExperimentConfig) -> str:
     """A short label of :func:`design_key` (sha256, 16 hex digits): points with equal labels fly one design."""
     return hashlib.sha256(design_key(config).encode("utf-8")).hexdigest()[:16]
-
-
-def _shape(value: Any) -> Any:
-    """A config subtree with numbers blanked: what decides the loop's matrix shapes."""
-    if isinstance(value, dict):
-        return {k: _shape(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_shape(v) for v in value]
-    return 0 if isinstance(value, (int, float)) and not isinstance(value, bool) else value
-
-
-def _structure(config: ExperimentConfig) -> str:
-    """Points with equal structure very likely share one compiled batch (workers regroup exactly)."""
-    data = resolved_dict(config)
-    sim = config.simulation
-    noise = {k: v.sample_time for k, v in config.noise.signals.items()}
-    return json.dumps([_shape(data["controller"]), "observer" in data, data["reference"], sim.dt, sim.duration,
-                       noise], sort_keys=True)
-
-
-class Batches:
-    """A sweep's batches, built one at a time as they are iterated (``len`` is known up front).
-
-    Points are grouped by their plan group (the structure :func:`_structure` labels) in order of
-    first appearance, and each group is cut into batches of ``size`` points, in plan order.  A
-    design that several points to run fly (a Monte Carlo over the flown plant) is computed here,
-    once, when the first batch that needs it is built, and goes with every batch that does; a
-    design that fails here is left to the workers, whose rows then say why.
-    """
-
-    def __init__(self, points, groups: list[list[int]], sizes: list[int], *, traces_dir: str, save_traces: str,
-                 margins: bool):
-        self.points, self.groups, self.sizes = points, groups, sizes
-        self.traces_dir, self.save_traces, self.margins = traces_dir, save_traces, margins
-        self.flown: dict[int, int] = {}  # design index -> points to run that fly it
-        for members in groups:
-            for k in members:
-                d = points.designs[k]
-                self.flown[d] = self.flown.get(d, 0) + 1
-        self.shared: dict[int, Any] = {}  # design index -> its Design (None: it failed here)
-
-    def _shared(self, members: list[int]) -> tuple[tuple[str, Any], ...]:
-        """The designs the batch's points share with other points: (design_id, Design)."""
-        points, out = self.points, []
-        for d in dict.fromkeys(points.designs[k] for k in members):
-            if self.flown[d] < 2:
-                continue
-            if d not in self.shared:
-                self.shared[d] = _design_once(points.config(next(k for k in members if points.designs[k] == d)))
-            if self.shared[d] is not None:
-                out.append((points.design_keys[d], self.shared[d]))
-        return tuple(out)
-
-    def __len__(self) -> int:
-        return sum(math.ceil(len(members) / size) for members, size in zip(self.groups, self.sizes))
-
-    def __iter__(self):
-        points = self.points
-        for members, size in zip(self.groups, self.sizes):
-            for i in range(0, len(members), size):
-                tasks = tuple(Task(id=points.ids[k], values=points.values[k], config=points.data(k))
-                              for k in members[i:i + size])
-                yield Batch(tasks=tasks, traces_dir=self.traces_dir, save_traces=self.save_traces,
-                            margins=self.margins, designs=self._shared(members[i:i + size]))
-
-
-def _design_once(config: ExperimentConfig):
-    """The design of ``config``, or None if it fails (the workers then design, and report, it)."""
-    from ..control.design import analyse_plant, design
-
-    try:
-        return design(config, plant=analyse_plant(config.model_plant.params()))
-    except Exception:
-        return None
-
-
-def make_batches(points, *, workers: int, batch_size: int | None, traces_dir: Path,
-                 save_traces: str, margins: bool = False, skip: frozenset[str] = frozenset()) -> Batches:
-    """Group the points not in ``skip`` by structure and cut each group into batches (built lazily).
-
-    Parameters
-    ----------
-    points : a plan's :class:`~poledrone.sweep.points.PointSet` (ids, values, groups, ``data(i)``)
-    workers : the workers the batches are sized for (about 4 batches per worker and group, at most
-        :data:`MAX_BATCH` points each), unless ``batch_size`` is given
-    skip : ids already done
-    """
-    groups: dict[int, list[int]] = {}
-    for k, (pid, group) in enumerate(zip(points.ids, points.groups)):
-        if pid not in skip:
-            groups.setdefault(group, []).append(k)
-    members = list(groups.values())
-    sizes = [batch_size or max(1, min(MAX_BATCH, math.ceil(len(m) / (4 * workers)))) for m in members]
-    return Batches(points, members, sizes, traces_dir=str(traces_dir), save_traces=save_traces, margins=margins)

@@ -36,7 +36,8 @@ from ..config.loader import ConfigError
 from ..config.schema import ExperimentConfig
 from ..results.atomic import remove_dead_temporaries
 from ..results.table import Row, Table, iter_rows
-from .batch import blas_threads, make_batches
+from .batch import blas_threads
+from .batching import make_batches
 from .folder import SWEEP_YAML, TABLE_NAME, Folder, merged_grid, owned_folder, prepare_folder, write_spec
 from .options import DEFAULT_RANK, TRACE_MODES, SweepError, SweepOptions
 from .plan import NOT_METRICS, SweepPlan, plan_sweep

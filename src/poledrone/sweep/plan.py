@@ -16,11 +16,13 @@ from ..config.schema import ExperimentConfig
 from ..config.simulation import SweepConfig
 from ..control.margins import SWEEP_MARGINS
 from ..results.table import applicable_metrics, columns
-from .batch import _structure, design_id
+from .batch import design_id
+from .batching import _structure
 from .grid import Axis, config_id, expand, make_axes
 from .points import PointSet, validate_points
 
 NOT_METRICS = ("id", "status", "error")
+MAX_WARNING_LINES = 5  # a sweep says at most this many warning lines (their numbers differ by point)
 
 
 @dataclass(frozen=True)
@@ -56,10 +58,15 @@ class SweepPlan:
         return any(a.drawn for a in self.axes)
 
     def warning_lines(self) -> tuple[str, ...]:
-        """One line per warning: how many of the points make that choice, and the warning."""
+        """One line per warning: how many of the points make that choice, and the warning; past
+        :data:`MAX_WARNING_LINES`, one line counts the rest."""
         total = len(self.points)
-        return tuple(f"{'every point' if n == total else f'{n} of {total} points'}: {line}"
-                     for line, n in self.warnings)
+        lines = [f"{'every point' if n == total else f'{n} of {total} points'}: {line}" for line, n in self.warnings]
+        if len(lines) <= MAX_WARNING_LINES:
+            return tuple(lines)
+        rest = self.warnings[MAX_WARNING_LINES - 1:]
+        return (*lines[:MAX_WARNING_LINES - 1],
+                f"... and {len(rest)} more warnings of the kinds above, {sum(n for _, n in rest)} in all")
 
     @property
     def metric_columns(self) -> tuple[str, ...]:

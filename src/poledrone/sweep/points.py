@@ -90,8 +90,8 @@ class PointSet(Sequence[Point]):
         self.values = values
         self.groups = groups
         self.group_keys = group_keys
-        self.designs = designs or (0,) * len(ids)
-        self.design_keys = design_keys or (None,)
+        self.designs = designs or tuple(range(len(ids)))  # unlabelled: every point its own design
+        self.design_keys = design_keys or ids
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -117,13 +117,13 @@ class PointSet(Sequence[Point]):
 
 def validate_points(base: dict[str, Any], combos: Sequence[tuple[tuple[str, Any], ...]], *,
                     group: Callable[[ExperimentConfig], Hashable] = lambda config: None,
-                    design: Callable[[ExperimentConfig], Hashable] = lambda config: None,
+                    design: Callable[[ExperimentConfig], Hashable] | None = None,
                     visit: Callable[[ExperimentConfig], None] = lambda config: None) -> PointSet:
     """Apply each combination to ``base`` (a resolved config, no ``sweep``) and validate it; collect every problem.
 
     Duplicate points (same id) keep the first occurrence.  ``group(config)`` labels each
     distinct point (what batches it may share), ``design(config)`` the design it flies (points
-    with equal labels share one); ``visit(config)`` sees each distinct point's
+    with equal labels share one; without it, each point its own); ``visit(config)`` sees each distinct point's
     config once (e.g. to collect the table's columns); neither config is kept.
 
     Raises
@@ -157,7 +157,7 @@ def validate_points(base: dict[str, Any], combos: Sequence[tuple[tuple[str, Any]
         ids.append(pid)
         values.append(tuple(combo))
         groups.append(keys.setdefault(group(config), len(keys)))
-        designs.append(design_keys.setdefault(design(config), len(design_keys)))
+        designs.append(design_keys.setdefault(pid if design is None else design(config), len(design_keys)))
         visit(config)
     if problems:
         shown = problems[:MAX_PROBLEMS]
