@@ -835,3 +835,14 @@ def test_a_sweep_says_at_most_five_warning_lines():
     assert len(lines) == 5 and all("fewer than 20" in line for line in lines[:4])
     rest = plan.warnings[4:]
     assert lines[4] == f"... and {len(rest)} more warnings of the kinds above, {sum(n for _, n in rest)} in all"
+
+
+def test_the_sweep_holds_a_bounded_number_of_shared_designs(tmp_path, monkeypatch):
+    import poledrone.sweep.batching as batching
+    from poledrone.sweep.batching import make_batches
+
+    monkeypatch.setattr(batching, "MAX_SHARED", 2)
+    base = short({"design_plant": {"mass": 0.5}}, duration=0.3)
+    plan = plan_sweep(base, grid=["plant.mass=0.45,0.55", f"{GAIN_X}=300,400,500,600"])  # designs flown in 2 batches
+    built = list(make_batches(plan.points, workers=1, batch_size=1, traces_dir=tmp_path, save_traces="none"))
+    assert [len(b.designs) for b in built] == [1, 1, 0, 0, 1, 1, 0, 0]  # two held, the others left to the workers

@@ -20,6 +20,7 @@ from ..config.schema import ExperimentConfig
 from .batch import Batch, Task
 
 MAX_BATCH = 32  # points per batch: 32 lanes measured 10-20 % faster per run than 16, 64 slower (caches)
+MAX_SHARED = 64  # designs held for later batches at a time (about 37 kB each); past it, workers design
 
 
 def _shape(value: Any) -> Any:
@@ -59,7 +60,9 @@ class Batches:
     design that the points of two or more batches fly is computed when the first of those batches
     is built, sent with each of them, and dropped after the last one; a design whose points all
     fall in one batch is left to its worker, and so is one that fails here (its rows then say why).
-    The designs held at a time are those of the batches in flight, not of the sweep.
+    At most :data:`MAX_SHARED` designs are held at a time (a grid whose outer axis is the flown
+    plant would otherwise hold every design until its second batch); past that, the workers design
+    them, with the same result.
     """
 
     def __init__(self, points, groups: list[list[int]], sizes: list[int], *, traces_dir: str, save_traces: str,
@@ -86,7 +89,7 @@ class Batches:
         for chunk in self._chunks():
             designs = []
             for d in dict.fromkeys(points.designs[k] for k in chunk):
-                if self.batches_of[d] > 1:
+                if d in shared or (left[d] > 1 and len(shared) < MAX_SHARED):  # a later batch flies it too
                     if d not in shared:
                         shared[d] = _design_once(points.config(next(k for k in chunk if points.designs[k] == d)))
                     if shared[d] is not None:
