@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import time as _time
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -57,9 +58,9 @@ class PreparedRun:
     fastest_mode: float
     substeps: int
 
-    @property
+    @cached_property
     def batch_key(self) -> tuple:
-        """Runs with equal keys integrate together, each exactly as it would alone."""
+        """Runs with equal keys integrate together, each exactly as it would alone (computed once)."""
         return (_group_key(self.config, self.loop), self.substeps)
 
 
@@ -124,7 +125,7 @@ def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None) -
     t0 = _time.perf_counter()
     config0 = runs[0].config
     mats = [r.loop for r in runs]
-    if len({_group_key(r.config, r.loop) for r in runs}) != 1:
+    if len({r.batch_key[0] for r in runs}) != 1:
         raise ValueError("simulate_prepared: runs differ in shape, reference, dt or duration")
     sim = config0.simulation
     dt, nsteps = sim.dt, sim.n_steps

@@ -32,6 +32,7 @@ from ..config.simulation import SimulationConfig
 from ..config.loader import validate
 from ..results.table import DESIGN_FAILED, SIMULATION_FAILED, Row
 
+
 @dataclass(frozen=True)
 class Task:
     """One point as shipped to a worker (plain data)."""
@@ -177,7 +178,7 @@ def run_batch(batch: Batch) -> list[Row]:
     error); only :class:`BaseException` outside :class:`Exception` (Ctrl-C, SystemExit)
     leaves the batch.
     """
-    from ..control.design import DesignError, analyse_plant, design
+    from ..control.design import DesignError
     from ..sim.simulate import SimulationError, prepare_many
 
     rows: dict[str, Row] = {}
@@ -192,10 +193,7 @@ def run_batch(batch: Batch) -> list[Row]:
             config = validate(task.config, source=f"sweep point {task.id}")
             key = design_id(config)
             if key not in designs:
-                params = config.model_plant.params()
-                if params not in plants:
-                    plants[params] = analyse_plant(params)
-                designs[key] = design(config, plant=plants[params])
+                designs[key] = design_point(config, plants=plants)
             d = designs[key]
             if batch.margins:
                 if key not in margins:
@@ -282,6 +280,19 @@ def design_key(config: ExperimentConfig) -> str:
     """What :func:`~poledrone.control.design.design` reads: the design plant, controller and observer (JSON)."""
     parts = (config.model_plant, config.controller, config.observer)
     return json.dumps([None if m is None else m.model_dump(mode="json") for m in parts], sort_keys=True)
+
+
+def design_point(config: ExperimentConfig, *, plants: dict):
+    """The :class:`~poledrone.control.design.Design` of a point; ``plants`` caches the design
+    plants' analyses (``PlantParams`` -> analysis), shared by the designs on one plant.
+
+    Raises whatever :func:`~poledrone.control.design.design` raises."""
+    from ..control.design import analyse_plant, design
+
+    params = config.model_plant.params()
+    if params not in plants:
+        plants[params] = analyse_plant(params)
+    return design(config, plant=plants[params])
 
 
 def design_id(config: ExperimentConfig) -> str:

@@ -17,7 +17,7 @@ from typing import Any
 
 from ..config.loader import resolved_dict
 from ..config.schema import ExperimentConfig
-from .batch import Batch, Task
+from .batch import Batch, Task, design_point
 
 MAX_BATCH = 32  # points per batch: 32 lanes measured 10-20 % faster per run than 16, 64 slower (caches)
 MAX_SHARED = 64  # designs held for later batches at a time (about 37 kB each); past it, workers design
@@ -41,13 +41,11 @@ def _structure(config: ExperimentConfig) -> str:
                        noise], sort_keys=True)
 
 
-def _design_once(config: ExperimentConfig):
-    """The :class:`~poledrone.control.design.Design` of ``config``, or None if it fails (the workers
+def _design_once(config: ExperimentConfig, *, plants: dict):
+    """:func:`~poledrone.sweep.batch.design_point` of ``config``, or None if it fails (the workers
     then design it, and their rows say why)."""
-    from ..control.design import analyse_plant, design
-
     try:
-        return design(config, plant=analyse_plant(config.model_plant.params()))
+        return design_point(config, plants=plants)
     except Exception:
         return None
 
@@ -86,12 +84,16 @@ class Batches:
         points = self.points
         left = dict(self.batches_of)  # design index -> batches still to build that fly it
         shared: dict[int, Any] = {}  # design index -> its Design (None: it failed here), while needed
+        plants: dict = {}  # the shared designs' plant analyses (cleared past MAX_SHARED)
         for chunk in self._chunks():
             designs = []
             for d in dict.fromkeys(points.designs[k] for k in chunk):
                 if d in shared or (left[d] > 1 and len(shared) < MAX_SHARED):  # a later batch flies it too
                     if d not in shared:
-                        shared[d] = _design_once(points.config(next(k for k in chunk if points.designs[k] == d)))
+                        if len(plants) >= MAX_SHARED:
+                            plants.clear()
+                        shared[d] = _design_once(points.config(next(k for k in chunk if points.designs[k] == d)),
+                                                 plants=plants)
                     if shared[d] is not None:
                         designs.append((points.design_keys[d], shared[d]))
                 left[d] -= 1
