@@ -4,6 +4,7 @@ pool and a Dask cluster.  Durations are short to keep the suite fast."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
@@ -734,6 +735,33 @@ print(first, second)
     first, second = map(int, out.stdout.split())
     assert first >= 20  # 48 MB: at least 24 huge pages (or 11 719 small ones)
     assert (second < first / 4) if keep else (second > first / 2)
+
+
+def test_a_worker_keeps_one_blas_thread_after_the_setting_is_collected():
+    """In a fresh process with two BLAS threads: a pool worker's setting survives a garbage
+    collection (entering the context manager without ``with``, as it did, was undone when it
+    was collected), while ``blas_threads`` restores the count on leaving its block."""
+    code = """
+import gc, json, numpy, scipy.linalg
+from poledrone.sweep.batch import _openblas, blas_threads, init_worker
+libs = _openblas()
+count = lambda: [getattr(lib, name % "get")() for lib, name in libs]
+with blas_threads(1):
+    inside = count()
+after_with = count()
+blas_threads(1).__enter__(); gc.collect()
+after_enter = count()
+init_worker(None); gc.collect()
+print(json.dumps([len(libs), inside, after_with, after_enter, count()]))
+"""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
+    assert out.returncode == 0, out.stderr
+    n, inside, after_with, after_enter, pinned = json.loads(out.stdout)
+    if n == 0:
+        pytest.skip("no OpenBLAS loaded (numpy built against another BLAS)")
+    assert inside == [1] * n and pinned == [1] * n
+    assert after_with == [2] * n and after_enter == [2] * n  # what init_worker used to do: undone
 
 
 def test_plan_counts_each_points_run_warnings():

@@ -96,13 +96,23 @@ def blas_threads(n: int):
     """
     libs = _openblas()
     before = [getattr(lib, name % "get")() for lib, name in libs]
-    for lib, name in libs:
-        getattr(lib, name % "set")(n)
+    set_blas_threads(n)
     try:
         yield
     finally:
         for (lib, name), count in zip(libs, before):
             getattr(lib, name % "set")(count)
+
+
+def set_blas_threads(n: int) -> int:
+    """Limit every OpenBLAS loaded in this process to ``n`` threads for good (best effort);
+    returns how many libraries took the limit.  A pool worker's setting (:func:`init_worker`):
+    entering :func:`blas_threads` without its ``with`` would be undone as soon as the context
+    manager is garbage-collected."""
+    libs = _openblas()
+    for lib, name in libs:
+        getattr(lib, name % "set")(n)
+    return len(libs)
 
 
 def keep_freed_memory() -> bool:
@@ -146,7 +156,7 @@ def init_worker(parent: int | None = None) -> None:
     signal.signal(signal.SIGTERM, _on_sigterm)
     if parent is not None:
         die_with_parent(parent)  # a sweep killed by SIGTERM or SIGKILL leaves no idle worker behind
-    blas_threads(1).__enter__()  # a pool worker keeps it for life
+    set_blas_threads(1)  # for the worker's life (a spawned worker inherits no limit)
     keep_freed_memory()
     warm()
 
