@@ -264,40 +264,12 @@ def plot(
         "--label", help="--compare-observers: legend label of each run, in order (repeat; default: its poles).")] = None,
 ) -> None:
     """Write figures: a run's (one per topic), a sweep chart, or an observer comparison."""
-    from .plot.figures import FORMATS, PlotError
-    from .plot.run import plot_run
-    from .plot.observer import plot_observer_comparison
-    from .plot.histogram import plot_histograms
-    from .plot.sweep import plot_sweep
+    from .plot.dispatch import plot_paths
+    from .plot.figures import PlotError
 
-    if fmt not in FORMATS:
-        fail(2, f"error: --format {fmt}: choose one of {', '.join(FORMATS)}")
     try:
-        if compare_observers:
-            if len(paths) < 2:
-                fail(2, "error: --compare-observers needs two or more run files")
-            out_dir = out if out is not None else paths[0].parent
-            name = "_vs_".join(p.stem for p in paths) + f"_observer.{fmt}"
-            written = [plot_observer_comparison(paths, labels=labels or None, out=out_dir / name, fmt=fmt)]
-        elif len(paths) != 1:
-            fail(2, "error: plot takes one run file or sweep folder (several run files need --compare-observers)")
-        elif paths[0].is_dir():
-            if not (paths[0] / "metrics.csv").is_file():
-                fail(2, f"error: {paths[0]}: no metrics.csv (not a sweep folder)")
-            if hist:
-                if x or y:
-                    fail(2, "error: --hist draws distributions: --x and --y do not apply")
-                written = plot_histograms(paths[0], metrics=(metric,) if metric else (), out_dir=out, fmt=fmt)
-            elif metric is None:
-                fail(2, f"error: {paths[0]} is a sweep folder: give --metric (or --hist for a Monte Carlo sweep)")
-            else:
-                written = plot_sweep(paths[0], metric=metric, x=x, y=y, out_dir=out, fmt=fmt)
-        elif paths[0].suffix == ".h5" or paths[0].is_file():
-            if metric or x or y or hist:
-                fail(2, "error: --metric, --x, --y and --hist apply to a sweep folder, not a run file")
-            written = plot_run(paths[0], out_dir=out, fmt=fmt)
-        else:
-            fail(2, f"error: {paths[0]}: no such run file or sweep folder")
+        written = plot_paths(paths, out=out, fmt=fmt, metric=metric, hist=hist, x=x, y=y,
+                             compare_observers=compare_observers, labels=labels)
     except PlotError as exc:
         fail(2, f"error: {exc}")
     for path in written:

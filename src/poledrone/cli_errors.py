@@ -56,7 +56,7 @@ def guarded(fn):
             lines, code = exc.lines, exc.code
         except ConfigError as exc:
             lines, code = exc.problems, 2
-        except _loaded("poledrone.control.design", "DesignError") as exc:
+        except _loaded("poledrone.control.errors", "DesignError") as exc:
             lines, code = [f"error: design failed: {exc}"], 1
         except _loaded("poledrone.sim.loop", "SimulationError") as exc:
             lines, code = [f"error: cannot simulate: {exc}"], 1

@@ -33,7 +33,7 @@ from .reality import (
 )
 from .reference import CircleReference, ReferenceConfig, SetpointReference
 from .simulation import (
-    MAX_STEPS, MIN_STEPS, NoiseConfig, NoiseSignal, SimulationConfig, SweepConfig, _steps, whole_steps,
+    MAX_STEPS, MIN_STEPS, NoiseConfig, NoiseSignal, SimulationConfig, SweepConfig, exact_steps, whole_steps,
 )
 from .weights import (
     THESIS_INPUT_WEIGHTS, THESIS_STATE_WEIGHTS, InputWeight, IntegratorParams, IntegratorWeight, LeadParams, LeadWeight,
@@ -50,7 +50,7 @@ __all__ = [
     "Pair", "PlantConfig", "Pole", "Positive", "PushConfig", "ReferenceConfig", "ResonatorIntegratorParams",
     "ResonatorIntegratorWeight", "ResonatorParams", "ResonatorWeight", "RotorActuators", "SetpointReference",
     "SimulationConfig", "StateName", "StateWeight", "Strict", "SweepConfig", "TfParams", "TfWeight", "Vector3",
-    "WindConfig", "whole_steps",
+    "WindConfig", "exact_steps", "whole_steps",
 ]
 
 
@@ -101,12 +101,12 @@ class ExperimentConfig(Strict):
         """Sample time, delay, rotors and disturbances against the plant and the step."""
         sim, ctrl = self.simulation, self.controller
         if ctrl.sample_time is not None:
-            if _steps(ctrl.sample_time, sim.dt) is None:
+            if exact_steps(ctrl.sample_time, sim.dt) is None:
                 raise ValueError(f"controller.sample_time: must be a whole number of simulation.dt = {sim.dt} steps "
                                  f"(got {ctrl.sample_time} = {ctrl.sample_time / sim.dt:.6g} dt)")
             if ctrl.sample_time > sim.duration:
                 raise ValueError(f"controller.sample_time: must be <= simulation.duration (got {ctrl.sample_time})")
-        if _steps(ctrl.delay, sim.dt) is None:
+        if exact_steps(ctrl.delay, sim.dt) is None:
             raise ValueError(f"controller.delay: must be a whole number of simulation.dt = {sim.dt} steps "
                              f"(got {ctrl.delay} = {ctrl.delay / sim.dt:.6g} dt)")
         if ctrl.delay >= sim.duration:
@@ -121,7 +121,7 @@ class ExperimentConfig(Strict):
                                  f"[{act.min_rotor_thrust:g}, {act.max_rotor_thrust:g}] N")
         for k, push in enumerate(self.disturbances.pushes):
             key = f"disturbances.pushes.{k}"
-            if _steps(push.time, sim.dt) is None:
+            if exact_steps(push.time, sim.dt) is None:
                 raise ValueError(f"{key}.time: must be a whole number of simulation.dt = {sim.dt} steps "
                                  f"(got {push.time})")
             if push.time >= sim.duration:

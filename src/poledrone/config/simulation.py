@@ -1,7 +1,7 @@
 """The run itself: measurement noise and its seed, the simulation's time and stops, the sweep grid.
 
 Durations, sample times, delays and push times are whole numbers of ``simulation.dt``
-steps; :func:`whole_steps` turns a validated one into its step count.
+steps; :func:`exact_steps` checks one and :func:`whole_steps` turns a validated one into its step count.
 """
 
 from __future__ import annotations
@@ -87,8 +87,22 @@ class SweepConfig(Strict):
     seed: Annotated[int, Field(ge=0)] = 0  # the generator random axes (uniform(...), ...) draw from
 
 
-def _steps(value: float, dt: float) -> int | None:
-    """``value / dt`` when it is a whole number (to 1e-6 relative), else None."""
+def exact_steps(value: float, dt: float) -> int | None:
+    """The step count of ``value`` when it is a whole number of steps of ``dt``, else None.
+
+    Parameters
+    ----------
+    value : float
+        s, a duration to check (a sample time, a delay, a push time).
+    dt : float
+        s, the simulation step.
+
+    Returns
+    -------
+    int or None
+        ``round(value / dt)`` when ``value / dt`` is within 1e-6 max(1, value / dt) of a whole
+        number; None otherwise.
+    """
     n = value / dt
     return int(round(n)) if abs(n - round(n)) <= 1e-6 * max(1.0, n) else None
 

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from .figures import PlotError, check_format, new_figure, save_figure, style
-from .run import OBS_UNITS, RunData, draw_line, read_run, stop_label
+from .run import OBS_UNITS, draw_line, stop_label
+from .rundata import RunData, read_run
 
 
 def observer_comparison_figure(paths, *, labels=None):

@@ -134,7 +134,7 @@ class SweepOutcome:
 
     def top(self, metric: str, *, n: int = 5) -> list[dict[str, str]]:
         """The best ``n`` rows by ``metric`` (its direction from the tolerances file), NaN last out."""
-        from ..results.compare import load_tolerances
+        from ..results.tolerances import load_tolerances
 
         direction = load_tolerances().for_metric(metric).direction
         scored = ((_float(r.get(metric, "")), r) for r in self.rows)

@@ -1,0 +1,131 @@
+"""The cross-term LQR: its four assumptions checked, its gain, and the checked solution.
+
+The FS-LQR (and the plain LQR, with N = 0) minimizes ``J = int x' Q x + 2 x' N u + u' R u dt``.
+scipy's ``solve_continuous_are`` accepts an indefinite cost silently, so :func:`solve_lqr`
+first checks the thesis's assumptions (R > 0, Q_bar = Q - N R^-1 N' >= 0, (A_bar, B)
+stabilizable, (A_bar, Q_bar^1/2) detectable, A_bar = A - B R^-1 N') and raises
+:class:`~.errors.DesignError` naming the first that fails, and the states to weight when the
+cost does not see a mode; the gain is computed as ``control.lqr`` computes it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import solve_continuous_are
+
+from ..model.analysis import unreachable_unstable_modes
+from ..model.names import INPUT_NAMES
+from .errors import DesignError, quiet_numerics
+
+R_RTOL = 1e-12  # R_a counts as singular below this eigenvalue ratio
+
+
+def check_lqr_assumptions(A, B, Q, R, N, *, names: tuple[str, ...]) -> None:
+    """Raise DesignError naming the first failed assumption of the cross-term LQR."""
+    r_eigs = np.linalg.eigvalsh(R)
+    if r_eigs.min() <= R_RTOL * max(1.0, r_eigs.max()):
+        raise DesignError(_r_a_problem(R, r_eigs))
+    R_inv = np.linalg.inv(R)
+    Q_bar = Q - N @ R_inv @ N.T
+    Q_bar = 0.5 * (Q_bar + Q_bar.T)
+    q_eigs, q_vecs = np.linalg.eigh(Q_bar)
+    if q_eigs.min() < -1e-9 * max(1.0, np.abs(q_eigs).max()):
+        raise DesignError(f"Q_bar = Q_a - N_a R_a^-1 N_a^T is indefinite (min eigenvalue {q_eigs.min():.3g})")
+    A_bar = A - B @ R_inv @ N.T
+    bad = unreachable_unstable_modes(A_bar, B)
+    if bad:
+        raise DesignError(f"(A_bar, B_a) is not stabilizable: uncontrollable mode(s) {_fmt_modes(bad)}")
+    H = (q_vecs * np.sqrt(np.clip(q_eigs, 0.0, None))) @ q_vecs.T
+    bad = unreachable_unstable_modes(A_bar.T, H.T)
+    if bad:
+        raise DesignError(
+            f"(A_bar, Q_bar^1/2) is not detectable: mode(s) {_fmt_modes(bad)} carry no cost "
+            f"(give a nonzero weight to {_weightless(bad, A_bar, H, names)})"
+        )
+
+
+def _r_a_problem(R: np.ndarray, r_eigs: np.ndarray) -> str:
+    """Why R_a is not positive definite: inputs without weight, or weights negligible next to another's."""
+    diag = np.diag(R)
+    scale = max(1.0, float(r_eigs.max()))
+    zero = [INPUT_NAMES[i] for i in range(R.shape[0]) if diag[i] <= 0.0]
+    if zero or r_eigs.max() <= 0.0:
+        return (f"R_a is not positive definite (min eigenvalue {r_eigs.min():.3g}): the weight on "
+                f"{', '.join(zero) or 'an input'} has no high-frequency gain")
+    small = [INPUT_NAMES[i] for i in range(R.shape[0]) if diag[i] <= R_RTOL * scale]
+    big = [INPUT_NAMES[i] for i in range(R.shape[0]) if diag[i] > R_RTOL * scale]
+    if small and big:
+        ratio = float(diag[[INPUT_NAMES.index(n) for n in small]].min() / diag.max())
+        return (f"R_a is numerically singular (its diagonal spans a ratio of {ratio:.3g}, below {R_RTOL:g}): "
+                f"the high-frequency weight on {', '.join(big)} dwarfs that on {', '.join(small)}; "
+                "bring the input weights within 1e6 of each other")
+    return (f"R_a is not positive definite (eigenvalues {r_eigs.min():.3g} to {r_eigs.max():.3g}, "
+            f"ratio below {R_RTOL:g}): the input weights' high-frequency gains are too small")
+
+
+def _distinct(modes: list[complex]) -> list[complex]:
+    out: list[complex] = []
+    for m in modes:
+        if all(abs(m - o) > 1e-6 * max(1.0, abs(m)) for o in out):
+            out.append(m)
+    return out
+
+
+def _fmt_modes(modes: list[complex]) -> str:
+    return ", ".join(f"{m.real:.4g}{m.imag:+.4g}j" if abs(m.imag) > 1e-12 else f"{m.real:.4g}" for m in _distinct(modes))
+
+
+def _weightless(modes, A_bar, H, names) -> str:
+    """Name the states that span the undetectable mode(s): the PBH null space at each mode."""
+    n = A_bar.shape[0]
+    found = []
+    for lam in _distinct(modes):
+        M = np.vstack([lam * np.eye(n) - A_bar, H])
+        _, sv, vh = np.linalg.svd(M)
+        null = vh[sv <= 1e-9 * max(1.0, sv[0])] if sv.size == n else vh[-1:]
+        for v in null:
+            found.extend(names[i] for i in np.nonzero(np.abs(v) > 0.3)[0])
+        if not null.size:
+            found.extend(names[i] for i in np.argsort(-np.abs(vh[-1]))[:1])
+    ordered = sorted(set(found), key=names.index)
+    return ", ".join(ordered) or "the states of that mode"
+
+
+def lqr_gain(A, B, Q, R, N) -> np.ndarray:
+    """The cross-term LQR gain, computed as ``control.lqr(A, B, Q, R, N)`` computes it.
+
+    S solves A'S + SA - (SB + N) R^-1 (B'S + N') + Q = 0 (``solve_continuous_are`` with
+    s=N, e=I) and K = R^-1 (B'S + N').  No checks: see :func:`solve_lqr`.
+
+    Returns
+    -------
+    K : (m, n)
+    """
+    A, B, Q, R, N = (np.array(M, dtype=float, ndmin=2) for M in (A, B, Q, R, N))
+    E = np.eye(A.shape[0])
+    S = solve_continuous_are(A, B, Q, R, s=N, e=E)
+    return np.linalg.solve(R, B.T @ S @ E + N.T)
+
+
+def solve_lqr(A, B, Q, R, N, *, names: tuple[str, ...]) -> np.ndarray:
+    """Check the assumptions, solve the cross-term LQR, and verify the closed loop.
+
+    Returns
+    -------
+    K : (m, n) gain for u = -K x
+    """
+    with quiet_numerics("checking the LQR assumptions"):
+        check_lqr_assumptions(A, B, Q, R, N, names=names)
+    try:
+        with quiet_numerics("the Riccati equation"):
+            K = lqr_gain(A, B, Q, R, N)
+    except DesignError:
+        raise
+    except Exception as exc:  # scipy raises several types
+        raise DesignError(f"the Riccati equation has no stabilizing solution ({' '.join(str(exc).split())})") from None
+    K = np.asarray(K)
+    poles = np.linalg.eigvals(A - B @ K)
+    margin = 1e-9 * max(1.0, float(np.abs(poles).max()))
+    if not np.all(np.isfinite(K)) or poles.real.max() >= -margin:
+        raise DesignError(f"the LQR closed loop is not stable (max Re = {poles.real.max():.3g})")
+    return K
