@@ -210,6 +210,21 @@ def test_design_plant_path_starts_from_the_flown_plant():
         assert p.config.design_plant.pole_length == 0.9
 
 
+def test_set_design_plant_key_starts_from_the_flown_plant_as_the_grid_does(tmp_path):
+    """``--set design_plant.mass=...`` and ``--grid design_plant.mass=...`` are one point: the design
+    plant copies the flown plant (here its pole length) and changes only the key given, so the
+    sweep's row is what ``poledrone run`` of the point gives."""
+    path = tmp_path / "base.yaml"
+    path.write_text("name: dp\nplant: {mass: 0.6, pole_length: 0.9}\nsimulation: {duration: 0.5, dt: 0.001}\n")
+    ran = load_config(path, overrides=["design_plant.mass=0.45"])
+    assert ran.design_plant.pole_length == 0.9 and ran.design_plant.mass == 0.45 and ran.plant.mass == 0.6
+    (point,) = plan_sweep(load_config(path), grid=["design_plant.mass=0.45"]).points
+    assert point.id == config_id(ran)
+    # the whole section given: exactly what it says (its own defaults for the keys it leaves out)
+    whole = load_config(path, overrides=["design_plant={mass: 0.45}"])
+    assert whole.design_plant.pole_length == 1.0
+
+
 def test_bad_point_fails_whole_sweep_before_running(tmp_path):
     out = tmp_path / "s"
     r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=0.5,-1,0", "--grid", "plant.pole_length=1",

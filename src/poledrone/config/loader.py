@@ -209,8 +209,15 @@ def _explained(errors: list[dict], data: Any) -> list[dict]:
 
 # --------------------------------------------------------------------------- overrides
 def apply_override(data: dict[str, Any], override: Override) -> dict[str, Any]:
-    """Return a copy of ``data`` with ``override`` applied (intermediate mappings created)."""
+    """Return a copy of ``data`` with ``override`` applied (intermediate mappings created).
+
+    ``design_plant.KEY`` on data without a design plant starts from a copy of ``plant`` (the
+    design plant defaults to the flown one), as a sweep's ``--grid design_plant.KEY`` does.
+    """
     out = copy.deepcopy(data)
+    if len(override.path) > 1 and override.path[0] == "design_plant" and out.get("design_plant") is None \
+            and isinstance(out.get("plant"), dict):
+        out["design_plant"] = copy.deepcopy(out["plant"])
     node: Any = out
     for i, part in enumerate(override.path[:-1]):
         child = node.get(part) if isinstance(node, dict) else None
