@@ -308,3 +308,17 @@ def test_mean_radius_is_reported_not_judged(tmp_path):
     r = invoke("compare", write_json(tmp_path / "b.json", m), write_json(tmp_path / "n.json", better))
     assert r.exit_code == 0, r.output
     assert "`mean_radius_m`" in r.stdout and "`radius_error_pct`" in r.stdout and "improved" in r.stdout
+
+
+def test_tolerances_file_reads_numbers_as_configs_do(tmp_path, run_metrics):
+    """``rtol: 1e-3`` (no dot) is a number, as in a config; a duplicate key is refused, not last-wins."""
+    tol = tmp_path / "tol.yaml"
+    tol.write_text("default: {rtol: 1e-3}\nmetrics:\n  rms_position_error_m: {atol: 2e-9}\n")
+    t = load_tolerances(tol)
+    assert t.for_metric("max_tilt_deg").rtol == 1e-3
+    assert t.for_metric("rms_position_error_m").atol == 2e-9
+    base = write_json(tmp_path / "b.json", run_metrics)
+    tol.write_text("metrics:\n  rms_position_error_m: {rtol: 0.1}\n  rms_position_error_m: {rtol: 0.2}\n")
+    r = invoke("compare", base, base, "--tolerances", tol)
+    assert r.exit_code == 2, r.output
+    assert f"{tol}:3: metrics.rms_position_error_m: duplicate key (first at line 2)" in r.stderr, r.stderr

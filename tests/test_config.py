@@ -398,6 +398,26 @@ def test_override_empty_key(text):
     assert info.value.problems[0].startswith(f"--set {text}")
 
 
+def test_override_value_with_a_duplicate_key_is_refused():
+    """``--set 'plant={mass: 1, mass: 2}'``: a duplicate key is an error, as in a file, not last-wins."""
+    with pytest.raises(ConfigError) as info:
+        parse_override("plant={mass: 1.0, mass: 2.0}")
+    assert info.value.problems == ["--set plant={mass: 1.0, mass: 2.0}: plant.mass: duplicate key"]
+    with pytest.raises(ConfigError):
+        config_from_dict({}, overrides=["controller.q={x: 1.0, vx: 2.0, x: 3.0}"])
+
+
+def test_file_stem_that_is_not_a_run_name_says_so(tmp_path):
+    """``name`` defaults to the file's stem: a stem with a space is refused naming the file, not line 1."""
+    path = write(tmp_path, "reference: {kind: circle}\n", name="my circle.yaml")
+    line = single_problem(path)
+    assert line.startswith(f"{path}: name: "), line
+    assert "'my circle'" in line and "file name" in line and "name:" in line.split("name: ", 1)[1], line
+    assert load_config(path, overrides=["name=my_circle"]).name == "my_circle"
+    named = write(tmp_path, "name: ok_name\nreference: {kind: circle}\n", name="my circle 2.yaml")
+    assert load_config(named).name == "ok_name"
+
+
 def test_parse_override_value_is_yaml():
     ov = parse_override("observer.poles=[-1, [-2, 1], [-2, -1], -3]")
     assert ov.path == ("observer", "poles")

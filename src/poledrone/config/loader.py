@@ -49,7 +49,7 @@ def parse_override(text: str) -> Override:
     if not key.strip() or any(not part for part in path):
         raise ConfigError([f"--set {shown}: empty key in path"])
     try:
-        value = load_bounded(raw, source=f"--set {shown}") if raw.strip() else None
+        value = load_bounded(raw, source=f"--set {shown}", path=path) if raw.strip() else None
     except yaml.YAMLError as exc:
         raise ConfigError([f"--set {shown}: value is not valid YAML ({clip(one_line(exc))})"]) from None
     return Override(path=path, value=value, text=text)
@@ -72,6 +72,15 @@ def _data_path(loc: tuple, data: Any) -> tuple:
             path.append(part)  # a missing or unknown key
         # otherwise: a union tag such as 'fslqr' or 'number' -- skip it
     return tuple(path)
+
+
+def _valid_name(text: str) -> bool:
+    """Whether ``text`` passes the schema's ``name`` field."""
+    try:
+        ExperimentConfig.model_validate({"name": text})
+    except ValidationError:
+        return False
+    return True
 
 
 _RELATIVE_KEY = re.compile(r"^[a-z_][a-z0-9_]*(\.[a-z_][a-z0-9_]*)*$")
@@ -275,7 +284,14 @@ def load_config(path: str | Path, *, overrides: tuple[str, ...] | list[str] = ()
     """
     path = Path(path)
     data, lines = read_yaml(path)
-    data.setdefault("name", path.stem)
+    if "name" not in data:
+        if _valid_name(path.stem):
+            data["name"] = path.stem
+        elif not any(parse_override(text).path == ("name",) for text in overrides):
+            # the file has no name key: say where the invalid name came from
+            raise ConfigError([f"{path}: name: the run name defaults to the file name, and {clip(repr(path.stem))} "
+                               "is not a run name (letters, digits, '_', '.' or '-', starting with a letter or "
+                               "digit): add a name: key to the file, or rename it"])
     config = validate(data, source=str(path), lines=lines)
     return with_overrides(config, overrides, source=str(path))
 

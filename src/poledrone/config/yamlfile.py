@@ -83,18 +83,25 @@ def check_expansion(root: yaml.Node | None, *, source: str) -> None:
                            "refusing to expand them (write the values out)"])
 
 
-def load_bounded(text: str, *, source: str):
-    """Compose (checking the expansion), then construct the data of one YAML document."""
+def load_bounded(text: str, *, source: str, path: tuple = ()):
+    """Compose (checking the expansion and refusing duplicate keys), then construct the data of one
+    YAML document (a ``--set`` value at key ``path``: its problems name ``source`` and the key, no line)."""
     try:
         node = yaml.compose(text, Loader=_Loader)
         check_expansion(node, source=source)
+        if node is not None:
+            problems: list[str] = []
+            _walk(node, path, {}, source, problems, with_lines=False)
+            if problems:
+                raise ConfigError(problems)
         return _yaml_load(text)
     except RecursionError:
         raise ConfigError([f"{source}: the YAML is nested too deeply"]) from None
 
 
 # --------------------------------------------------------------------------- YAML
-def _walk(node: yaml.Node, path: tuple, lines: dict, source: str, problems: list[str]) -> None:
+def _walk(node: yaml.Node, path: tuple, lines: dict, source: str, problems: list[str], *,
+          with_lines: bool = True) -> None:
     lines.setdefault(path, node.start_mark.line + 1)
     if isinstance(node, yaml.MappingNode):
         seen: dict[Any, int] = {}
@@ -103,15 +110,16 @@ def _walk(node: yaml.Node, path: tuple, lines: dict, source: str, problems: list
             line = key_node.start_mark.line + 1
             if key in seen:
                 dotted = ".".join(str(p) for p in (*path, key))
-                problems.append(f"{source}:{line}: {dotted}: duplicate key (first at line {seen[key]})")
+                problems.append(f"{source}:{line}: {dotted}: duplicate key (first at line {seen[key]})"
+                                if with_lines else f"{source}: {dotted}: duplicate key")
                 continue
             seen[key] = line
             lines[(*path, key)] = line
-            _walk(value_node, (*path, key), lines, source, problems)
+            _walk(value_node, (*path, key), lines, source, problems, with_lines=with_lines)
     elif isinstance(node, yaml.SequenceNode):
         for i, item in enumerate(node.value):
             lines[(*path, i)] = item.start_mark.line + 1
-            _walk(item, (*path, i), lines, source, problems)
+            _walk(item, (*path, i), lines, source, problems, with_lines=with_lines)
 
 
 def read_yaml(path: Path) -> tuple[dict[str, Any], dict[tuple, int]]:
@@ -125,6 +133,17 @@ def read_yaml(path: Path) -> tuple[dict[str, Any], dict[tuple, int]]:
         what = " (an HDF5 run file?)" if path.suffix in (".h5", ".hdf5") else ""
         raise ConfigError([f"{source}: not a UTF-8 text file{what} (byte {exc.start}): "
                            "a config is a YAML text file"]) from None
+    data, lines = parse_yaml(text, source=source)
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError([f"{source}:1: the file must hold a mapping of config keys"])
+    return data, lines
+
+
+def parse_yaml(text: str, *, source: str) -> tuple[Any, dict[tuple, int]]:
+    """One YAML document (``1e-3`` a number, duplicate keys refused, aliases bounded; None if empty) and
+    the line of every key path; raise ConfigError on any problem, each line naming ``source``."""
     try:
         node = yaml.compose(text, Loader=_Loader)
         check_expansion(node, source=source)
@@ -143,10 +162,6 @@ def read_yaml(path: Path) -> tuple[dict[str, Any], dict[tuple, int]]:
         _walk(node, (), lines, source, problems)
     if problems:
         raise ConfigError(problems)
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError([f"{source}:1: the file must hold a mapping of config keys"])
     return data, lines
 
 

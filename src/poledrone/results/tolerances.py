@@ -16,9 +16,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from ..config.loader import ConfigError, clip
+from ..config.yamlfile import parse_yaml
 
 DIRECTIONS = ("lower", "higher", "closer_to_zero", "equal", "info")
 TOLERANCE_KEYS = ("atol", "rtol", "direction")
@@ -87,10 +86,10 @@ def _entry_problems(entry: Any, where: str) -> list[str]:
 
 def _parse_tolerances(text: str, source: str) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
     """The ``default`` and ``metrics`` entries of a tolerances file; every problem reported at once."""
-    try:
-        data = yaml.safe_load(text) or {}
-    except yaml.YAMLError as exc:
-        raise CompareError([f"{source}: not valid YAML ({clip(' '.join(str(exc).split()))})"]) from None
+    try:  # the configs' YAML: 1e-3 is a number, a duplicate key an error
+        data = parse_yaml(text, source=source)[0] or {}
+    except ConfigError as exc:
+        raise CompareError([p.replace(": YAML syntax error: ", ": not valid YAML: ", 1) for p in exc.problems]) from None
     if not isinstance(data, dict):
         raise CompareError([f"{source}: expected a mapping with 'default' and 'metrics'"])
     problems = [f"{source}: {clip(str(k))}: unknown key (use default, metrics)" for k in data
