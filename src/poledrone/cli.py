@@ -166,8 +166,12 @@ def robustness(
         _announce_compilation()
     designs = assess_all([_load(c, set_) for c in configs], nonlinear=not linear_only)
     if out is not None:
-        command = "poledrone robustness " + " ".join(str(c) for c in configs) + f" --out {out}" + \
-            (" --linear-only" if linear_only else "")
+        import shlex
+
+        # the command that rebuilds this report, --set items included
+        command = shlex.join(["poledrone", "robustness", *map(str, configs), "--out", str(out),
+                              *(["--linear-only"] if linear_only else []),
+                              *(arg for item in set_ or () for arg in ("--set", item))])
         for path in write_report(designs, out=out, command=command):
             err(f"wrote {path}")
     if json_out:
