@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import h5py
 import pytest
@@ -162,3 +163,15 @@ def test_unusable_output_paths_exit_2_with_one_line(tmp_path):
     base.write_text('{"status": "completed", "max_tilt_deg": 1.0}')
     r = invoke("compare", base, base, "--markdown", tmp_path)
     assert r.exit_code == 2 and "Is a directory" in r.stderr
+
+
+@pytest.mark.skipif(not (os.path.exists("/dev/full") and os.path.isdir("/proc/self")), reason="Linux devices")
+def test_a_path_that_cannot_be_written_is_one_error_line_not_an_internal_error(tmp_path):
+    """A full disk or a folder where no file can be made is the user's environment, not a bug."""
+    table = tmp_path / "m.csv"
+    table.write_text("id,rms_position_error_m,status,error\na,1.0,completed,\n")
+    r = runner.invoke(app, ["compare", str(table), str(table), "--markdown", "/proc/no_such.md"])
+    assert r.exit_code == 2 and "internal error" not in r.stderr, r.stderr
+    assert r.stderr.strip() == "error: /proc/no_such.md: No such file or directory", r.stderr
+    r = runner.invoke(app, ["compare", str(table), str(table), "--markdown", "/dev/full"])
+    assert r.exit_code == 1 and r.stderr.strip() == "error: No space left on device", r.stderr

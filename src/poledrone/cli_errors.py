@@ -69,6 +69,11 @@ def guarded(fn):
         except BrokenPipeError:  # `poledrone ... | head`: the reader left; not an error of ours
             sys.stderr.close()
             raise typer.Exit(0) from None
+        except OSError as exc:  # a path that cannot be used (2), or the system refusing a write (1): not a bug
+            if exc.filename:
+                lines, code = [f"error: {exc.filename}: {exc.strerror or exc}"], 2
+            else:
+                lines, code = [f"error: {exc.strerror or exc}"], 1
         except Exception as exc:  # a bug: still one line, never a traceback
             lines, code = [f"internal error: {type(exc).__name__}: {' '.join(str(exc).split())}"], 1
         for line in lines:
