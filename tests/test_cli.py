@@ -175,3 +175,11 @@ def test_a_path_that_cannot_be_written_is_one_error_line_not_an_internal_error(t
     assert r.stderr.strip() == "error: /proc/no_such.md: No such file or directory", r.stderr
     r = runner.invoke(app, ["compare", str(table), str(table), "--markdown", "/dev/full"])
     assert r.exit_code == 1 and r.stderr.strip() == "error: No space left on device", r.stderr
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="Linux /proc")
+def test_an_out_path_that_cannot_be_made_is_named_not_its_temporary_file():
+    """The error line names the path the user gave, not the hidden temporary file beside it."""
+    r = invoke("run", CONFIGS / "setpoint.yaml", "--out", "/proc/no_such.h5", "--set", "simulation.duration=0.1")
+    assert r.exit_code == 2, r.stderr
+    assert r.stderr.strip() == "error: /proc/no_such.h5: No such file or directory", r.stderr

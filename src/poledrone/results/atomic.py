@@ -27,8 +27,17 @@ def ordinary_mode() -> int:
 
 
 def make_temporary(path: Path) -> Path:
-    """An empty temporary file for ``path``, in its folder, named after this host and process."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{_HOST}-{os.getpid()}.", suffix=".tmp")
+    """An empty temporary file for ``path``, in its folder, named after this host and process.
+
+    A folder where no file can be made raises the OSError with ``path`` as its file name (the
+    path the caller asked for), not the temporary name, which means nothing to a user.
+    """
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{_HOST}-{os.getpid()}.", suffix=".tmp")
+    except OSError as exc:
+        if exc.errno is None:
+            raise
+        raise type(exc)(exc.errno, exc.strerror, str(path)) from exc
     os.close(fd)
     return Path(tmp)
 
