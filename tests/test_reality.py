@@ -373,3 +373,34 @@ def test_sweep_table_has_the_reality_metric_columns():
     assert {"max_rotor_thrust_N", "saturation_fraction", "max_disturbance_force_N"} <= set(real)
     o = run({"actuators": ROTORS, "disturbances": {"wind": {"force": [0.1, 0, 0]}}}, duration=0.2)
     assert set(o.metrics.flat()) - {"status"} <= set(real)
+
+
+def _make_table_module():
+    """results/reality/make_table.py (the README's reality table), imported by path."""
+    import importlib.util
+
+    path = CONFIGS.parent / "results" / "reality" / "make_table.py"
+    spec = importlib.util.spec_from_file_location("make_table", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_reality_table_flies_each_row_again_with_the_mass_perturbed():
+    """The table's reproducibility column rests on flights whose plant mass differs from the
+    config's by each perturbation (relative), everything else equal (a config without a design
+    plant is designed on the flown one, so its design follows)."""
+    mt = _make_table_module()
+    flights = mt._flights(CONFIGS / "circle.yaml", ("simulation.duration=0.2",))
+    assert len(flights) == 1 + len(mt.PERTURBATIONS)
+    masses = np.array([o.config.plant.mass for o in flights])
+    assert_allclose(masses[1:] / masses[0] - 1.0, mt.PERTURBATIONS, rtol=0.2, atol=0.0)  # 1e-15: a few ulps
+    assert [o.config.model_plant.mass for o in flights] == list(masses)
+    assert len({o.config.model_dump_json(exclude={"plant"}) for o in flights}) == 1
+
+
+def test_reality_table_spread_gives_the_range_or_the_counts():
+    mt = _make_table_module()
+    assert mt._spread(["0.156", "0.154", "0.166", "0.156"]) == "0.156 (from 0.154 to 0.166)"
+    assert mt._spread(["diverged", "diverged", "pole_dropped"]) == \
+        "diverged (diverged 2 of 3, pole_dropped 1 of 3)"

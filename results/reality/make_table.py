@@ -8,6 +8,13 @@ Run from the repository root:
 Each row is one config of configs/reality/ (the thesis circle, configs/circle.yaml, with one
 effect switched on), flown by ``poledrone.experiment.run_experiment`` exactly as ``poledrone run``
 does.  The numbers are measured, never typed: README's table is this script's output.
+
+Every row and every step of the latency and sample-time scans is flown again with the plant's
+mass changed by each of :data:`PERTURBATIONS` (relative; a config without a design plant is
+designed on the changed mass too).  A number that changes under a change
+of the last bits is not a property of the design but of the rounding (a loop that diverges, rotors
+chattering at a bound): the table says which cells stay the same to the digits shown, and the
+notes give the range of those that do not.
 """
 
 from __future__ import annotations
@@ -40,6 +47,20 @@ ROWS = (  # (effect, config relative to the repository root)
 )
 
 
+PERTURBATIONS = (1e-15, -1e-15, 1e-12, -1e-12, 1e-9, -1e-9)  # relative changes of plant.mass
+
+
+def _flights(path: Path, overrides: tuple[str, ...] = ()) -> list:
+    """The outcome of ``path`` (with ``overrides``), then of each mass perturbation of it."""
+    from poledrone.config.loader import load_config
+    from poledrone.experiment import run_experiment
+
+    config = load_config(path, overrides=overrides)
+    masses = [repr(config.plant.mass * (1.0 + eps)) for eps in PERTURBATIONS]
+    return [run_experiment(config, write=False)] + [
+        run_experiment(load_config(path, overrides=(*overrides, f"plant.mass={m}")), write=False) for m in masses]
+
+
 def _fmt(value, spec: str) -> str:
     if value is None:
         return "—"
@@ -56,37 +77,76 @@ def table(notes: list[str]) -> str:
     from poledrone.sim.simulate import SimulationError
 
     lines = ["| effect | config | status | end s | radius error % | mean offset x, y m | max pole tilt deg "
-             "| max tilt deg | peak rotor thrust N | rotor commands N | saturation fraction |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| max tilt deg | peak rotor thrust N | rotor commands N | saturation fraction | the same with the "
+             "mass changed by up to 1e-9 |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for effect, rel in ROWS:
-        config = load_config(ROOT / rel)
         try:
-            outcome = run_experiment(config, write=False)
+            flights = _flights(ROOT / rel)
         except (DesignError, SimulationError) as exc:
-            lines.append(f"| {effect} | `{rel}` | {type(exc).__name__}: {exc} | | | | | | | | |")
+            lines.append(f"| {effect} | `{rel}` | {type(exc).__name__}: {exc} | | | | | | | | | |")
             continue
-        m, r = outcome.metrics, outcome.result
-        win = r.time >= config.simulation.window_start - 1e-12
-        if m.status == "completed":
-            off = np.mean(r.states[win][:, [IDX["x"], IDX["y"]]] - r.reference[win, :2], axis=0)
-            offset = f"{off[0]:+.3f}, {off[1]:+.3f}"
-        else:
-            offset = "n/a"
-        commands = "—" if r.rotor_command is None else f"{np.min(r.rotor_command):.3g} to {np.max(r.rotor_command):.3g}"
+        config = load_config(ROOT / rel)
+        cells = [_cells(outcome, config) for outcome in flights]
+        shown = cells[0]
+        varying = [name for name in shown if len({c[name] for c in cells}) > 1]
+        r = flights[0].result
         if r.rotor_command is not None:
             lo, hi = r.rotor_bounds
             at = np.any((r.rotor_command <= lo) | (r.rotor_command >= hi), axis=1)
             last = f"the last at t = {r.time[at][-1]:.3f} s" if at.any() else "none"
+            lasts = [_last_at_bound(o.result) for o in flights]
+            if len(set(lasts)) > 1:
+                times = sorted(lasts, key=lambda v: math.inf if v == "none" else float(v))
+                last += f" (from {times[0]} to {times[-1]} s over the {len(lasts)} flights)"
             notes.append(f"- {effect}: samples with a rotor command at a bound ({lo:g} or {hi:g} N): "
                          f"{int(at.sum())} of {at.size}, {last}; {r.message}")
-        elif m.status != "completed":
+        elif flights[0].metrics.status != "completed":
             notes.append(f"- {effect}: {r.message}")
-        lines.append(
-            f"| {effect} | `{rel}` | {m.status} | {_fmt(m.end_time_s, '.3f')} | {_fmt(m.radius_error_pct, '.2f')} "
-            f"| {offset} | {_fmt(m.max_pole_tilt_deg, '.2f')} "
-            f"| {_fmt(m.max_tilt_deg, '.2f')} | {_fmt(m.max_rotor_thrust_N, '.3f')} | {commands} "
-            f"| {_fmt(m.saturation_fraction, '.4f')} |")
+        if varying:
+            spread = "; ".join(f"{name} {_spread([c[name] for c in cells])}" for name in varying)
+            notes.append(f"- {effect}, flown with the mass changed by each of {_eps()}: {spread}")
+        lines.append(f"| {effect} | `{rel}` | " + " | ".join(shown.values())
+                     + f" | {'yes' if not varying else 'no: ' + ', '.join(varying)} |")
     return "\n".join(lines)
+
+
+def _cells(outcome, config) -> dict[str, str]:
+    """A flight's table cells, as shown (the digits a reader sees)."""
+    m, r = outcome.metrics, outcome.result
+    win = r.time >= config.simulation.window_start - 1e-12
+    if m.status == "completed":
+        off = np.mean(r.states[win][:, [IDX["x"], IDX["y"]]] - r.reference[win, :2], axis=0)
+        offset = f"{off[0]:+.3f}, {off[1]:+.3f}"
+    else:
+        offset = "n/a"
+    commands = "—" if r.rotor_command is None else f"{np.min(r.rotor_command):.3g} to {np.max(r.rotor_command):.3g}"
+    return {"status": m.status, "end s": _fmt(m.end_time_s, ".3f"), "radius error": _fmt(m.radius_error_pct, ".2f"),
+            "offset": offset, "pole tilt": _fmt(m.max_pole_tilt_deg, ".2f"), "tilt": _fmt(m.max_tilt_deg, ".2f"),
+            "peak rotor thrust": _fmt(m.max_rotor_thrust_N, ".3f"), "rotor commands": commands,
+            "saturation fraction": _fmt(m.saturation_fraction, ".4f")}
+
+
+def _last_at_bound(r) -> str:
+    """When a rotor command was last at a bound (s, as shown), or 'none'."""
+    lo, hi = r.rotor_bounds
+    at = np.any((r.rotor_command <= lo) | (r.rotor_command >= hi), axis=1)
+    return f"{r.time[at][-1]:.3f}" if at.any() else "none"
+
+
+def _eps() -> str:
+    return ", ".join(f"{eps:+.0e}" for eps in PERTURBATIONS)
+
+
+def _spread(values: list[str]) -> str:
+    """The nominal value, then what the perturbed flights gave: a range of numbers, or counts of words."""
+    try:
+        numbers = [float(v) for v in values]
+    except ValueError:
+        counts = {v: values.count(v) for v in dict.fromkeys(values)}
+        return f"{values[0]} (" + ", ".join(f"{v} {n} of {len(values)}" for v, n in counts.items()) + ")"
+    lo, hi = min(range(len(values)), key=numbers.__getitem__), max(range(len(values)), key=numbers.__getitem__)
+    return f"{values[0]} (from {values[lo]} to {values[hi]})"
 
 
 def delay_margin() -> tuple[float, float]:
@@ -123,10 +183,11 @@ def scans() -> list[str]:
     for key, label in (("controller.delay", "latency"), ("controller.sample_time", "sample time")):
         flown = []
         for ms in range(1, 11):
-            config = load_config(ROOT / "configs/circle.yaml", overrides=(f"{key}={ms / 1000}",))
-            status = run_experiment(config, write=False).metrics.status
-            flown.append(f"{ms} ms {status}")
-        out.append(f"- {label} ({key}): " + ", ".join(flown))
+            statuses = [o.metrics.status for o in _flights(ROOT / "configs/circle.yaml", (f"{key}={ms / 1000}",))]
+            kinds = list(dict.fromkeys(statuses))
+            flown.append(f"{ms} ms {statuses[0]}" if len(kinds) == 1 else
+                         f"{ms} ms {statuses[0]} ({', '.join(f'{k} {statuses.count(k)}' for k in kinds)} of {len(statuses)})")
+        out.append(f"- {label} ({key}), each flown also with the mass changed by each of {_eps()}: " + ", ".join(flown))
     return out
 
 
