@@ -401,6 +401,24 @@ def test_closed_loop_poles_do_not_depend_on_realization(fslqr):
     assert_same_spectrum(sort_slowest_first(d_tf.closed_loop_poles), fslqr.closed_loop_poles, rtol=1e-6)
 
 
+def test_constant_tf_weight_is_the_number_weight(fslqr):
+    # {tf: {num: [k], den: [d]}} is the constant k/d: no filter state.  It used to get scipy's dummy
+    # state (A = B = C = 0), an uncontrollable mode at s = 0 that made every such design fail
+    # ("(A_bar, B_a) is not stabilizable: uncontrollable mode(s) 0").
+    f = weight_filter(W({"tf": {"num": [40.0], "den": [2.0]}}, TfWeight), name="vx")
+    assert f.order == 0 and f.state_names == ()
+    assert_allclose(f.frequency_response(OMEGAS), np.full(OMEGAS.shape, 20.0), rtol=0, atol=0)
+    d = design(cfg({"state_weights": {"vx": {"tf": {"num": [40.0], "den": [2.0]}}},
+                    "input_weights": {"tau_z": {"tf": {"num": [0.03, 1.0], "den": [0.0015, 1.0]}}}}))
+    assert d.augmented_states[:24] == fslqr.augmented_states[:24] and d.augmented_states[24] == "tau_z_tf1"
+    assert_allclose(d.K, fslqr.K, rtol=1e-9, atol=1e-9 * np.abs(fslqr.K).max())
+    # an input weight given as a constant tf is the number weight too
+    d_num = design(cfg({"input_weights": {"tau_z": 2.0}}))
+    d_tf = design(cfg({"input_weights": {"tau_z": {"tf": {"num": [2.0], "den": [1.0]}}}}))
+    assert d_tf.augmented_states == d_num.augmented_states
+    assert_allclose(d_tf.K, d_num.K, rtol=1e-9, atol=1e-9 * np.abs(d_num.K).max())
+
+
 def test_all_weights_as_tf_give_same_controller(fslqr):
     tf_weights = {
         "state_weights": {

@@ -72,6 +72,10 @@ def weight_filter(weight, *, name: str) -> Filter:
         return _ss([[-1.0 / pt]], [1.0], [(1.0 - zt / pt) / pt], zt / pt, (f"{name}_lead",))
     if isinstance(weight, TfWeight):
         A, B, C, D = tf2ss(weight.tf.num, weight.tf.den)
+        if not np.trim_zeros(np.asarray(weight.tf.den, float), "f")[1:].size:
+            # a constant num/den is a number weight: tf2ss's dummy state (A = B = C = 0) would be an
+            # uncontrollable mode at s = 0, and no design could be stabilizable
+            return _ss(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), D, ())
         return _ss(A, B, C, D, tuple(f"{name}_tf{k + 1}" for k in range(A.shape[0])))
     raise TypeError(f"unknown weight {weight!r}")
 
