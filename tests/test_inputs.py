@@ -9,6 +9,7 @@ import warnings
 import h5py
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 from typer.testing import CliRunner
 
 from conftest import CONFIGS, short
@@ -230,6 +231,29 @@ def test_suspicious_runs_warn_on_stderr_and_in_the_file(tmp_path):
     assert r.exit_code == 0 and r.stderr == ""
     with h5py.File(out) as f:
         assert json.loads(f.attrs["warnings"]) == []
+
+
+def test_a_massless_rod_warns_that_it_flies_the_point_mass_model():
+    """pole_mass = 0 is the thesis's model whatever pole_kind says; a rod with a tiny mass is a rod:
+    its hover's unstable pole is sqrt(3 g / 2 L), not sqrt(g / L)."""
+    from poledrone.config.checks import run_warnings
+    from poledrone.control.design import design
+
+    rod = ["plant.pole_kind=uniform_rod", "simulation.duration=1"]
+    r = invoke("validate", CONFIGS / "circle.yaml", *[a for o in rod for a in ("--set", o)])
+    assert r.exit_code == 0
+    assert r.stderr.strip().splitlines() == [
+        "warning: plant.pole_kind = uniform_rod with pole_mass = 0: a massless pole is the thesis's point-mass "
+        "model (a pendulum of length L), not the limit of a light rod (length 2L/3); give the rod its mass"]
+    light = load_config(CONFIGS / "circle.yaml", overrides=rod + ["plant.pole_mass=1e-9"])
+    assert run_warnings(light) == ()
+    g, length = light.plant.gravity, light.plant.pole_length
+    unstable = lambda cfg: max(np.linalg.eigvals(design(cfg).linear.A).real)
+    assert_allclose(unstable(light), math.sqrt(1.5 * g / length), rtol=1e-6)
+    assert_allclose(unstable(load_config(CONFIGS / "circle.yaml", overrides=rod)), math.sqrt(g / length), rtol=1e-9)
+    designed = load_config(CONFIGS / "circle.yaml", overrides=["design_plant.pole_kind=uniform_rod",
+                                                                 "simulation.duration=1"])
+    assert [w.split(":")[0] for w in run_warnings(designed)] == ["design_plant.pole_kind = uniform_rod with pole_mass = 0"]
 
 
 def test_windowed_metrics_are_nan_when_the_run_stopped_before_the_window():
