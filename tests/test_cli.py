@@ -183,3 +183,38 @@ def test_an_out_path_that_cannot_be_made_is_named_not_its_temporary_file():
     r = invoke("run", CONFIGS / "setpoint.yaml", "--out", "/proc/no_such.h5", "--set", "simulation.duration=0.1")
     assert r.exit_code == 2, r.stderr
     assert r.stderr.strip() == "error: /proc/no_such.h5: No such file or directory", r.stderr
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="Linux /dev/full")
+def test_an_hdf5_write_error_is_one_line():
+    """h5py's message of a failed write holds a newline (a ctime inside it): still one line, exit 1."""
+    import typer
+
+    from poledrone.cli_errors import guarded
+
+    small = typer.Typer()
+
+    @small.command()
+    @guarded
+    def write() -> None:
+        h5py.File("/dev/full", "w")
+
+    r = runner.invoke(small, [])
+    assert r.exit_code == 1, r.stderr
+    assert len(r.stderr.splitlines()) == 1 and "No space left on device" in r.stderr, r.stderr
+
+
+def test_a_full_disk_is_exit_1_even_where_the_file_is_made(tmp_path, monkeypatch):
+    """README: a write the system refuses (a full disk) exits 1, a path that cannot be used 2: the errno
+    decides, not whether the error names a file (making the run file's temporary one names it)."""
+    import errno
+    import tempfile
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(kwargs.get("dir", "")))
+
+    monkeypatch.setattr(tempfile, "mkstemp", full)
+    out = tmp_path / "a.h5"
+    r = invoke("run", CONFIGS / "setpoint.yaml", "--out", out, "--set", "simulation.duration=0.1")
+    assert r.exit_code == 1, r.stderr
+    assert r.stderr.strip() == f"error: {out}: No space left on device", r.stderr

@@ -7,6 +7,7 @@ traceback reaching the user is a bug.  :func:`guarded` wraps every command of :m
 
 from __future__ import annotations
 
+import errno
 import functools
 import sys
 
@@ -42,6 +43,18 @@ def _loaded(module: str, name: str) -> tuple[type[BaseException], ...]:
     return (getattr(mod, name),) if mod is not None else ()
 
 
+# the system refusing what a valid command asked (space, quota, file size, I/O, open files,
+# memory): exit 1 whatever file the error names, as a write that fails half-way does
+_REFUSED = frozenset(getattr(errno, name) for name in ("ENOSPC", "EDQUOT", "EFBIG", "EIO", "EMFILE", "ENFILE",
+                                                        "ENOMEM") if hasattr(errno, name))
+
+
+def _os_line(exc: OSError) -> str:
+    """One line for an OSError (h5py's messages hold newlines), naming its file if it has one."""
+    text = " ".join(str(exc.strerror or exc).split())
+    return f"error: {exc.filename}: {text}" if exc.filename else f"error: {text}"
+
+
 def guarded(fn):
     """Map library errors to one line each and an exit code (0 ok, 1 failed, 2 bad input)."""
 
@@ -65,15 +78,12 @@ def guarded(fn):
         except (typer.Exit, typer.Abort):
             raise
         except (FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
-            lines, code = [f"error: {exc.filename}: {exc.strerror or exc}" if exc.filename else f"error: {exc}"], 2
+            lines, code = [_os_line(exc)], 2
         except BrokenPipeError:  # `poledrone ... | head`: the reader left; not an error of ours
             sys.stderr.close()
             raise typer.Exit(0) from None
         except OSError as exc:  # a path that cannot be used (2), or the system refusing a write (1): not a bug
-            if exc.filename:
-                lines, code = [f"error: {exc.filename}: {exc.strerror or exc}"], 2
-            else:
-                lines, code = [f"error: {exc.strerror or exc}"], 1
+            lines, code = [_os_line(exc)], 1 if exc.errno in _REFUSED or not exc.filename else 2
         except Exception as exc:  # a bug: still one line, never a traceback
             lines, code = [f"internal error: {type(exc).__name__}: {' '.join(str(exc).split())}"], 1
         for line in lines:
