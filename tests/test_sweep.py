@@ -225,6 +225,23 @@ def test_set_design_plant_key_starts_from_the_flown_plant_as_the_grid_does(tmp_p
     assert whole.design_plant.pole_length == 1.0
 
 
+def test_design_plant_key_copies_the_flown_plant_whatever_the_order(tmp_path):
+    """``design_plant.mass=0.45`` changes only the design mass: a ``plant`` key given after it in the
+    same command (or a later grid axis) still reaches the design plant, as one given before it does."""
+    path = tmp_path / "base.yaml"
+    path.write_text("name: dp\nplant: {mass: 0.6}\nsimulation: {duration: 0.5, dt: 0.001}\n")
+    for order in (["plant.pole_length=0.9", "design_plant.mass=0.45"], ["design_plant.mass=0.45", "plant.pole_length=0.9"]):
+        c = load_config(path, overrides=order)
+        assert (c.plant.pole_length, c.design_plant.pole_length, c.design_plant.mass) == (0.9, 0.9, 0.45), order
+        (point,) = plan_sweep(load_config(path), grid=order).points
+        assert (point.config.design_plant.pole_length, point.config.design_plant.mass) == (0.9, 0.45), order
+        assert point.id == config_id(c)
+    # a design plant the base already has (here from --set) is pinned: later plant keys fly only
+    pinned = load_config(path, overrides=["design_plant.mass=0.45"])
+    (point,) = plan_sweep(pinned, grid=["plant.pole_length=0.9"]).points
+    assert (point.config.plant.pole_length, point.config.design_plant.pole_length) == (0.9, 1.0)
+
+
 def test_bad_point_fails_whole_sweep_before_running(tmp_path):
     out = tmp_path / "s"
     r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=0.5,-1,0", "--grid", "plant.pole_length=1",

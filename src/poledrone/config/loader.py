@@ -217,11 +217,22 @@ def _explained(errors: list[dict], data: Any) -> list[dict]:
 
 
 # --------------------------------------------------------------------------- overrides
+def design_plant_last(overrides: tuple[Override, ...]) -> tuple[Override, ...]:
+    """``overrides`` with the ``design_plant`` ones moved last, each group in its order.
+
+    Keys of different sections are independent, except that a ``design_plant.KEY`` on data
+    without a design plant copies ``plant``: applied last, it copies the plant the other
+    overrides leave, whatever order they were given in.
+    """
+    return tuple(sorted(overrides, key=lambda ov: ov.path[0] == "design_plant"))
+
+
 def apply_override(data: dict[str, Any], override: Override) -> dict[str, Any]:
     """Return a copy of ``data`` with ``override`` applied (intermediate mappings created).
 
     ``design_plant.KEY`` on data without a design plant starts from a copy of ``plant`` (the
-    design plant defaults to the flown one), as a sweep's ``--grid design_plant.KEY`` does.
+    design plant defaults to the flown one), as a sweep's ``--grid design_plant.KEY`` does
+    (:func:`design_plant_last` orders a command's overrides so that it copies the final plant).
     """
     out = copy.deepcopy(data)
     if len(override.path) > 1 and override.path[0] == "design_plant" and out.get("design_plant") is None \
@@ -269,7 +280,7 @@ def with_overrides(
     if not parsed:
         return config
     resolved = resolved_dict(config)
-    for ov in parsed:
+    for ov in design_plant_last(parsed):
         resolved = apply_override(resolved, ov)
     return validate(resolved, source=source, overrides=parsed)
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Hashable, Iterator, Sequence
 
-from ..config.loader import ConfigError, Override, format_value, validate
+from ..config.loader import ConfigError, Override, design_plant_last, format_value, validate
 from ..config.schema import ExperimentConfig
 from .grid import Point, config_id, label
 
@@ -56,10 +56,10 @@ def point_data(base: dict[str, Any], overrides: tuple[Override, ...]) -> dict[st
     """The mapping of one point: ``base`` (a resolved config, no ``sweep``) with ``overrides`` applied.
 
     ``design_plant.*`` on a base without a design plant starts from a copy of ``plant``
-    (the design plant defaults to the flown one).  Shares unchanged subtrees with ``base``.
+    (the design plant defaults to the flown one), the point's ``plant`` values applied first.  Shares unchanged subtrees with ``base``.
     """
     data = base
-    for ov in overrides:
+    for ov in design_plant_last(overrides):
         if ov.path[0] == "design_plant" and "design_plant" not in data:
             data = dict(data)
             data["design_plant"] = data["plant"]  # shared: an override below copies what it changes
