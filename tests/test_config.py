@@ -416,6 +416,8 @@ def test_file_stem_that_is_not_a_run_name_says_so(tmp_path):
     assert load_config(path, overrides=["name=my_circle"]).name == "my_circle"
     named = write(tmp_path, "name: ok_name\nreference: {kind: circle}\n", name="my circle 2.yaml")
     assert load_config(named).name == "ok_name"
+    long = write(tmp_path, "reference: {kind: circle}\n", name="a" * 129 + ".yaml")  # valid letters, too many
+    assert "at most 128 characters" in single_problem(long)
 
 
 def test_parse_override_value_is_yaml():

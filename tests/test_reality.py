@@ -402,5 +402,6 @@ def test_reality_table_flies_each_row_again_with_the_mass_perturbed():
 def test_reality_table_spread_gives_the_range_or_the_counts():
     mt = _make_table_module()
     assert mt._spread(["0.156", "0.154", "0.166", "0.156"]) == "0.156 (from 0.154 to 0.166)"
+    assert mt._spread(["9.50", "10.20", "9.10"]) == "9.50 (from 9.10 to 10.20)"  # by value, not as text
     assert mt._spread(["diverged", "diverged", "pole_dropped"]) == \
         "diverged (diverged 2 of 3, pole_dropped 1 of 3)"

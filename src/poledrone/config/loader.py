@@ -302,7 +302,7 @@ def load_config(path: str | Path, *, overrides: tuple[str, ...] | list[str] = ()
             # the file has no name key: say where the invalid name came from
             raise ConfigError([f"{path}: name: the run name defaults to the file name, and {clip(repr(path.stem))} "
                                "is not a run name (letters, digits, '_', '.' or '-', starting with a letter or "
-                               "digit): add a name: key to the file, or rename it"])
+                               "digit, at most 128 characters): add a name: key to the file, or rename it"])
     config = validate(data, source=str(path), lines=lines)
     return with_overrides(config, overrides, source=str(path))
 
