@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import types
 from pathlib import Path
 
@@ -49,6 +50,26 @@ def test_unwritable_package_goes_to_the_user_cache(tmp_path):
     assert got == str(xdg / "poledrone" / "numba" / fp)
     assert cache_dir(kernel_dirs=[blocked / "sim"], environ={"NUMBA_CACHE_DIR": "", "XDG_CACHE_HOME": str(xdg)}) \
         == str(xdg / "poledrone" / "numba" / fp)  # an empty NUMBA_CACHE_DIR is unset for numba too
+
+
+def test_unwritable_package_and_user_cache_go_to_a_private_temporary_folder(tmp_path, monkeypatch):
+    # a read-only image run with HOME=/nonexistent under a read-only root: numba found no folder
+    # to cache in and every run failed ("cannot cache function ...: no locator available")
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    fp = numba_cache.fingerprint([blocked / "sim"])
+    for env in ({"HOME": str(blocked / "home")}, {"XDG_CACHE_HOME": str(blocked / "xdg")}):
+        got = cache_dir(kernel_dirs=[blocked / "sim"], environ=env)
+        assert got == str(tmp_path / "tmp" / f"poledrone-{os.getuid()}" / "numba" / fp)
+        assert numba_cache._writable(Path(got))
+    assert (tmp_path / "tmp" / f"poledrone-{os.getuid()}").stat().st_mode & 0o777 == 0o700
+    # a folder of that name this user does not own alone is not used (cache files are pickles)
+    os.chmod(tmp_path / "tmp" / f"poledrone-{os.getuid()}", 0o777)
+    got = cache_dir(kernel_dirs=[blocked / "sim"], environ={"HOME": str(blocked / "home")})
+    assert Path(got).parent == tmp_path / "tmp" and Path(got).name.startswith("poledrone-numba-")
+    assert numba_cache._writable(Path(got))
 
 
 def test_read_only_pycache_goes_to_the_user_cache(tmp_path, monkeypatch):

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import hashlib
 import os
+import stat
 import sys
+import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -92,14 +94,51 @@ def cache_dir(*, kernel_dirs: Sequence[Path], environ: Mapping[str, str]) -> str
     -------
     None when ``NUMBA_CACHE_DIR`` is already set (the user's choice stands) or when every
     ``<kernel_dir>/__pycache__`` is writable (numba's default, beside the source); else
-    ``$XDG_CACHE_HOME/poledrone/numba/<fingerprint>``, by default ``~/.cache/poledrone/numba/<fingerprint>``.
+    ``$XDG_CACHE_HOME/poledrone/numba/<fingerprint>``, by default ``~/.cache/poledrone/numba/<fingerprint>``;
+    when that cannot be written either (``HOME=/nonexistent`` on a read-only root), a folder of this
+    user's alone in the temporary folder (:func:`_private_temporary`): numba refuses to run a kernel
+    it has no folder to cache in.
     """
     if environ.get("NUMBA_CACHE_DIR"):
         return None
     if all(_writable(Path(d) / "__pycache__") for d in kernel_dirs):
         return None
     base = environ.get("XDG_CACHE_HOME") or os.path.join(environ.get("HOME") or os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "poledrone", "numba", fingerprint(kernel_dirs))
+    folder = os.path.join(base, "poledrone", "numba", fingerprint(kernel_dirs))
+    try:  # made now, as numba would: permission bits alone do not say (root, a read-only mount)
+        os.makedirs(folder, exist_ok=True)
+        if os.access(folder, os.W_OK | os.X_OK):
+            return folder
+    except OSError:
+        pass
+    return _private_temporary(fingerprint(kernel_dirs))
+
+
+def _private_temporary(fp: str) -> str | None:
+    """``<tmp>/poledrone-<uid>/numba/<fp>`` if ``<tmp>/poledrone-<uid>`` is a folder only this user can
+    write (numba's cache files are pickles), else a new folder of this process; None without a
+    writable temporary folder."""
+    try:
+        tmp = tempfile.gettempdir()
+    except OSError:  # FileNotFoundError: no usable temporary folder
+        return None
+    uid = os.getuid() if hasattr(os, "getuid") else None
+    if uid is not None:
+        root = os.path.join(tmp, f"poledrone-{uid}")
+        try:
+            os.mkdir(root, 0o700)
+        except OSError:
+            pass
+        try:
+            st = os.lstat(root)
+            if stat.S_ISDIR(st.st_mode) and st.st_uid == uid and not st.st_mode & 0o022:
+                return os.path.join(root, "numba", fp)
+        except OSError:
+            pass
+    try:
+        return tempfile.mkdtemp(prefix="poledrone-numba-")
+    except OSError:
+        return None
 
 
 def use_writable_cache() -> str | None:
