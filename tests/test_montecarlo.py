@@ -160,6 +160,28 @@ def test_histogram_marks_the_percentiles(tmp_path):
     assert_allclose([lines["p5"], lines["p50"], lines["p95"]], [q.low, q.estimate, q.high], rtol=1e-12)
 
 
+def test_histogram_of_an_extended_folder_draws_marks_and_counts_from_the_same_points(tmp_path):
+    # a second Monte Carlo sweep (another seed) into the folder: metrics.csv holds both, summary.csv
+    # the second's; the histogram binned all 5 points under the marks and title of the last 2
+    from poledrone.plot.histogram import histogram_figures
+    from poledrone.results.table import read_rows
+
+    config = short(duration=0.2)
+    for n, seed in ((3, 1), (2, 2)):
+        run_sweep(config, options=SweepOptions(grid=(f"plant.mass=uniform(0.45, 0.55, {n})",), out=tmp_path,
+                                               workers=1, seed=seed), reporter=Quiet())
+    assert read_summary(tmp_path / "summary.csv").total == 2
+    _, rows = read_rows(tmp_path / "metrics.csv")
+    values = np.array([float(r["rms_position_error_m"]) for r in rows])
+    assert values.size == 5
+    fig = histogram_figures(tmp_path, metrics=("rms_position_error_m",))["histograms"]
+    ax = fig.axes[0]
+    assert sum(p.get_height() for p in ax.patches) == 5
+    lines = {l.get_gid(): l.get_xdata()[0] for l in ax.lines}
+    assert_allclose([lines["p5"], lines["p50"], lines["p95"]], np.percentile(values, [5, 50, 95]), rtol=1e-12)
+    assert "5 of 5 completed" in fig.get_suptitle()
+
+
 def test_histogram_needs_a_monte_carlo_sweep(tmp_path):
     from poledrone.plot.figures import PlotError
     from poledrone.plot.histogram import histogram_figures

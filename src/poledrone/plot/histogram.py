@@ -1,9 +1,12 @@
 """Histograms of a Monte Carlo sweep: the metric distributions over the completed points.
 
 One panel per metric, the completed points' values binned, the 5th, 50th and 95th
-percentiles of ``summary.csv`` drawn as vertical lines (gids ``"p5"``, ``"p50"``, ``"p95"``),
-the success rate with its 95 % interval in the title.  Points that did not complete have
-no panel value; they are counted in the title.
+percentiles drawn as vertical lines (gids ``"p5"``, ``"p50"``, ``"p95"``), the success rate
+with its 95 % interval in the title.  Points that did not complete have no panel value; they
+are counted in the title.  Bars, marks and title are of the same points: every point of
+``metrics.csv`` (its latest row), summarized as ``summary.csv`` is.  They are ``summary.csv``'s
+numbers when the table holds only the last sweep's points; a folder a second sweep extended
+(another seed) holds both, and ``summary.csv`` only the last.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..sweep.summary import SUMMARY_NAME, read_summary
+from ..sweep.summary import SUMMARY_NAME, summarize
 from .figures import PlotError, check_format, new_figure, save_figures, style
 from .sweep import _label, metric_unit, read_sweep
 
@@ -33,7 +36,8 @@ def histogram_figures(sweep_dir: str | Path, *, metrics: tuple[str, ...] = ()) -
     sweep = read_sweep(sweep_dir)
     if not (sweep_dir / SUMMARY_NAME).is_file():
         raise PlotError(f"{sweep_dir}: no {SUMMARY_NAME} (histograms are for sweeps with random axes)")
-    summary = read_summary(sweep_dir / SUMMARY_NAME)
+    rows = list({r["id"]: r for r in sweep.rows}.values())  # the latest row of each point
+    summary = summarize(rows, metrics=tuple(sweep.metrics))
     by_name = {q.name: q for q in summary.quantities}
     unknown = [m for m in metrics if m not in sweep.metrics]
     if unknown:
@@ -41,7 +45,7 @@ def histogram_figures(sweep_dir: str | Path, *, metrics: tuple[str, ...] = ()) -
     chosen = list(metrics) or [m for m in DEFAULT_METRICS if m in sweep.metrics and by_name.get(m) and by_name[m].n]
     if not chosen:
         raise PlotError(f"{sweep_dir}: no metric with completed values to draw")
-    done = [r for r in sweep.rows if r["status"] == "completed"]
+    done = [r for r in rows if r["status"] == "completed"]
     ncols = min(3, len(chosen))
     nrows = math.ceil(len(chosen) / ncols)
     s = summary.success
