@@ -2,7 +2,7 @@
 
 Gusts are a first-order Gauss-Markov force per axis, stationary from t = 0, with standard
 deviation ``std`` (N) and correlation time ``tau`` (s): two-sided spectrum
-``S(omega) = 2 std^2 tau / (1 + (omega tau)^2)`` (N^2 s/rad), autocorrelation
+``S(omega) = 2 std^2 tau / (1 + (omega tau)^2)`` (N^2/Hz: ``std^2 = int S d omega / 2 pi``), autocorrelation
 ``std^2 exp(-|t| / tau)``.  It is sampled exactly at every logged step
 (``g[k+1] = phi g[k] + std sqrt(1 - phi^2) w[k]``, ``phi = exp(-dt / tau)``) and held over the
 step like the measurement noise; the draws come from the run's one Generator after the noise.
