@@ -71,9 +71,7 @@ def _fmt(value, spec: str) -> str:
 
 def table(notes: list[str]) -> str:
     """Run every row and return the markdown table; facts behind the sentences go to ``notes``."""
-    from poledrone.config.loader import load_config
     from poledrone.control.design import DesignError
-    from poledrone.experiment import run_experiment
     from poledrone.sim.simulate import SimulationError
 
     lines = ["| effect | config | status | end s | radius error % | mean offset x, y m | max pole tilt deg "
@@ -86,8 +84,7 @@ def table(notes: list[str]) -> str:
         except (DesignError, SimulationError) as exc:
             lines.append(f"| {effect} | `{rel}` | {type(exc).__name__}: {exc} | | | | | | | | | |")
             continue
-        config = load_config(ROOT / rel)
-        cells = [_cells(outcome, config) for outcome in flights]
+        cells = [_cells(outcome) for outcome in flights]
         shown = cells[0]
         varying = [name for name in shown if len({c[name] for c in cells}) > 1]
         r = flights[0].result
@@ -111,10 +108,10 @@ def table(notes: list[str]) -> str:
     return "\n".join(lines)
 
 
-def _cells(outcome, config) -> dict[str, str]:
+def _cells(outcome) -> dict[str, str]:
     """A flight's table cells, as shown (the digits a reader sees)."""
     m, r = outcome.metrics, outcome.result
-    win = r.time >= config.simulation.window_start - 1e-12
+    win = r.time >= outcome.config.simulation.window_start - 1e-12
     if m.status == "completed":
         off = np.mean(r.states[win][:, [IDX["x"], IDX["y"]]] - r.reference[win, :2], axis=0)
         offset = f"{off[0]:+.3f}, {off[1]:+.3f}"

@@ -96,12 +96,11 @@ def blas_threads(n: int):
     """
     libs = _openblas()
     before = [getattr(lib, name % "get")() for lib, name in libs]
-    set_blas_threads(n)
+    _set_threads(libs, [n] * len(libs))
     try:
         yield
     finally:
-        for (lib, name), count in zip(libs, before):
-            getattr(lib, name % "set")(count)
+        _set_threads(libs, before)
 
 
 def set_blas_threads(n: int) -> int:
@@ -110,9 +109,13 @@ def set_blas_threads(n: int) -> int:
     entering :func:`blas_threads` without its ``with`` would be undone as soon as the context
     manager is garbage-collected."""
     libs = _openblas()
-    for lib, name in libs:
-        getattr(lib, name % "set")(n)
+    _set_threads(libs, [n] * len(libs))
     return len(libs)
+
+
+def _set_threads(libs: list[tuple[ctypes.CDLL, str]], counts: list[int]) -> None:
+    for (lib, name), count in zip(libs, counts):
+        getattr(lib, name % "set")(count)
 
 
 def keep_freed_memory() -> bool:
