@@ -43,6 +43,10 @@ OPT_LEVEL = opt_level.install()  # the kernels compile at LLVM -O2 (:mod:`poledr
 # and exit with atomic operations, which cost more than a block's arithmetic for a single run.
 BLOCK = dict(JIT, _nrt=False)
 LEAF = dict(BLOCK, inline="always")  # blocks inside an evaluation: inlined, compiled once as part of it
+# The linear map is the one block of an evaluation compiled as a function of its own (``BLOCK``):
+# numba's inlining re-types a callee inside its caller, and the map's loops made that the dearest
+# part of compiling the evaluation (0.2-0.7 s less compilation without it); it runs once per
+# evaluation, so its call costs nothing measurable (the same kernel time, the same bits).
 # Lane loops run over unsigned indices, ``range(U(b0), U(b1))``: a signed index may be negative
 # (numpy's wraparound), which keeps the compiler from vectorizing the loop; an unsigned one gives
 # contiguous SIMD loads and stores across the lanes.
@@ -141,7 +145,7 @@ def controller_input(X, ref, ref_row, fb, nc, no, R, b0, b1):
             R[at + no + k, b] = R[R_Y + OBS_INPUTS[k], b]
 
 
-@numba.njit(**LEAF)
+@numba.njit(**BLOCK)
 def linear_map(ctl: Controller, R, z, nz, b0, b1):
     """z = G v: R[z:z + nz] from v = R[R_V:] (rows G does not touch are zero).
 
