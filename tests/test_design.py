@@ -464,9 +464,10 @@ def test_riccati_gain_matches_control_lqr(which, request):
     # python-control uses slycot's sg02ad when slycot is installed: a different solver, so
     # the gains agree to the solvers' accuracy relative to the gain's size
     assert_allclose(d.K, K_ctrl, rtol=1e-8, atol=1e-8 * np.abs(K_ctrl).max())
-    # without slycot python-control solves with scipy exactly as we do: the same numbers
+    # without slycot python-control solves with scipy's pencil and QZ; ours is the Hamiltonian's
+    # Schur form: the same subspace, the gains equal to rounding (measured 7e-14 of the gain's size)
     X, _, K_sp = control.care(d.A_a, d.B_a, d.Q_a, d.R_a, d.N_a, method="scipy")
-    assert_allclose(d.K, K_sp, rtol=1e-13, atol=0)
+    assert_allclose(d.K, K_sp, rtol=1e-10, atol=1e-12 * np.abs(K_sp).max())
     assert_allclose(lqr_gain(d.A_a, d.B_a, d.Q_a, d.R_a, d.N_a), d.K, rtol=0, atol=0)
 
 

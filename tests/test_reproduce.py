@@ -180,3 +180,12 @@ def test_wind_scenarios_use_the_scenario_configs():
     w = cfg.controller.state_weights["x"].resonator_integrator
     assert (w.gain, w.omega, w.integral_gain) == (thesis.controller.state_weights["x"].resonator.gain,
                                                   thesis.controller.state_weights["x"].resonator.omega, 20.0)
+
+
+def test_a_double_real_pole_split_by_rounding_is_printed_as_real():
+    from poledrone.report.sections import _c
+
+    assert _c(complex(-0.181, 9.573e-14)) == "-0.181"  # x and y's integrator modes, a double pole
+    assert _c(complex(-0.3556, 3.123)) == "-0.3556 ± 3.123j"
+    assert _c(complex(-2.0, 1e-6)) == "-2 ± 1e-06j"  # a real (if small) imaginary part is kept
+    assert _c(complex(-2.0, 0.0)) == "-2"

@@ -5,19 +5,24 @@ scipy's ``solve_continuous_are`` accepts an indefinite cost silently, so :func:`
 first checks the thesis's assumptions (R > 0, Q_bar = Q - N R^-1 N' >= 0, (A_bar, B)
 stabilizable, (A_bar, Q_bar^1/2) detectable, A_bar = A - B R^-1 N') and raises
 :class:`~.errors.DesignError` naming the first that fails, and the states to weight when the
-cost does not see a mode; the gain is computed as ``control.lqr`` computes it.
+cost does not see a mode.  The Riccati equation is solved from the ordered real Schur form of
+its balanced Hamiltonian matrix (:func:`care`), about a third of the cost of scipy's solver (the
+same equation through a (2n + m) pencil and a QZ decomposition), which it falls back to where R
+is poorly conditioned or the Schur route fails; the two agree to about 1e-13 (the tests hold
+every gain to ``control.lqr`` and to scipy's).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve_continuous_are
+from scipy.linalg import LinAlgError, lu_factor, lu_solve, matrix_balance, schur, solve_continuous_are
 
 from ..model.analysis import unreachable_unstable_modes
 from ..model.names import INPUT_NAMES
 from .errors import DesignError, quiet_numerics
 
 R_RTOL = 1e-12  # R_a counts as singular below this eigenvalue ratio
+R_COND_SCHUR = 1e6  # the Hamiltonian is formed with R^-1 up to this condition number of R; beyond, scipy's pencil
 
 
 def check_lqr_assumptions(A, B, Q, R, N, *, names: tuple[str, ...]) -> None:
@@ -91,20 +96,69 @@ def _weightless(modes, A_bar, H, names) -> str:
     return ", ".join(ordered) or "the states of that mode"
 
 
-def lqr_gain(A, B, Q, R, N) -> np.ndarray:
-    """The cross-term LQR gain, computed as ``control.lqr(A, B, Q, R, N)`` computes it.
+def care(A, B, Q, R, N) -> np.ndarray:
+    """The stabilizing solution S of A'S + SA - (SB + N) R^-1 (B'S + N') + Q = 0.
 
-    S solves A'S + SA - (SB + N) R^-1 (B'S + N') + Q = 0 (``solve_continuous_are`` with
-    s=N, e=I) and K = R^-1 (B'S + N').  No checks: see :func:`solve_lqr`.
+    The stable invariant subspace of the Hamiltonian ``[[A_bar, -B R^-1 B'], [-Q_bar, -A_bar']]``
+    (A_bar = A - B R^-1 N', Q_bar = Q - N R^-1 N'), from its real Schur form ordered with the
+    left-half-plane eigenvalues first, after the symmetric scaling diag(D, D^-1) scipy's solver
+    uses (it keeps the Hamiltonian structure); S = U21 U11^-1, symmetrized.  Where R's condition
+    number exceeds R_COND_SCHUR, or the route fails (not n stable eigenvalues, U11 singular, an
+    asymmetric U11'U21: eigenvalues near the imaginary axis), scipy's ``solve_continuous_are``
+    (s=N) solves it, and raises its own error when there is no stabilizing solution.
+
+    Returns
+    -------
+    S : (n, n) symmetric
+    """
+    A, B, Q, R, N = (np.array(M, dtype=float, ndmin=2) for M in (A, B, Q, R, N))
+    if np.linalg.cond(R) <= R_COND_SCHUR:
+        try:
+            return _care_schur(A, B, Q, R, N)
+        except LinAlgError:
+            pass
+    return solve_continuous_are(A, B, Q, R, s=N)
+
+
+def _care_schur(A, B, Q, R, N) -> np.ndarray:
+    """:func:`care` through the Hamiltonian's ordered Schur form; LinAlgError where it fails."""
+    n = A.shape[0]
+    R_inv_Bt = np.linalg.solve(R, B.T)
+    R_inv_Nt = np.linalg.solve(R, N.T)
+    A_bar = A - B @ R_inv_Nt
+    G = B @ R_inv_Bt
+    Q_bar = Q - N @ R_inv_Nt
+    H = np.block([[A_bar, -0.5 * (G + G.T)], [-0.5 * (Q_bar + Q_bar.T), -A_bar.T]])
+    M = np.abs(H)
+    np.fill_diagonal(M, 0.0)
+    _, (sca, _) = matrix_balance(M, separate=True, permute=False)
+    e = np.round((np.log2(sca[n:]) - np.log2(sca[:n])) / 2)  # diag(D, D^-1), D a power of two
+    sca = 2.0 ** np.r_[e, -e]
+    H *= sca[:, None] / sca[None, :]
+    _, U, sdim = schur(H, output="real", sort="lhp", overwrite_a=True, check_finite=False)
+    if sdim != n:
+        raise LinAlgError(f"{sdim} stable eigenvalues of the Hamiltonian, not {n}")
+    u00, u10 = U[:n, :n], U[n:, :n]
+    if 1.0 / np.linalg.cond(u00) < np.spacing(1.0):
+        raise LinAlgError("U11 is singular")
+    u_sym = u00.T @ u10
+    if np.linalg.norm(u_sym - u_sym.T, 1) > max(np.spacing(1000.0), 0.1 * np.linalg.norm(u_sym, 1)):
+        raise LinAlgError("the Hamiltonian has eigenvalues too close to the imaginary axis")
+    S = lu_solve(lu_factor(u00.T), u10.T).T * (sca[:n, None] * sca[:n])
+    return 0.5 * (S + S.T)
+
+
+def lqr_gain(A, B, Q, R, N) -> np.ndarray:
+    """The cross-term LQR gain K = R^-1 (B'S + N'), S from :func:`care`.  No checks: see
+    :func:`solve_lqr`.
 
     Returns
     -------
     K : (m, n)
     """
     A, B, Q, R, N = (np.array(M, dtype=float, ndmin=2) for M in (A, B, Q, R, N))
-    E = np.eye(A.shape[0])
-    S = solve_continuous_are(A, B, Q, R, s=N, e=E)
-    return np.linalg.solve(R, B.T @ S @ E + N.T)
+    S = care(A, B, Q, R, N)
+    return np.linalg.solve(R, B.T @ S + N.T)
 
 
 def solve_lqr(A, B, Q, R, N, *, names: tuple[str, ...]) -> np.ndarray:

@@ -23,8 +23,15 @@ def _deg(z: complex) -> float:
     return math.degrees(math.atan2(z.imag, z.real))
 
 
+SPLIT_RTOL = 1e-9  # a pair whose imaginary part is below this share of its size is a double real pole split by rounding
+
+
 def _c(z: complex, digits: int = 4) -> str:
-    return f"{z.real:.{digits}g} ± {abs(z.imag):.{digits}g}j" if abs(z.imag) > 0 else f"{z.real:.{digits}g}"
+    """A pole as text: ``re ± imj``, or ``re`` for a real one (or a double real one that the
+    eigenvalue solver split into a pair by rounding, |im| <= SPLIT_RTOL |z|)."""
+    if abs(z.imag) > SPLIT_RTOL * abs(z):
+        return f"{z.real:.{digits}g} ± {abs(z.imag):.{digits}g}j"
+    return f"{z.real:.{digits}g}"
 
 
 def _gain_row(label: str, d: Design) -> str:
