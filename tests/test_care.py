@@ -10,7 +10,7 @@ from numpy.testing import assert_allclose
 
 from poledrone.config.loader import config_from_dict
 from poledrone.control.design import design
-from poledrone.control.lqr import R_COND_SCHUR, _care_schur, care, lqr_gain
+from poledrone.control.lqr import R_COND_SCHUR, RES_RTOL, _care_schur, care, lqr_gain, riccati_residual
 
 
 def _riccati_residual(A, B, Q, R, N, S):
@@ -80,3 +80,54 @@ def test_a_failed_schur_route_falls_back_to_scipy():
     with pytest.raises(sla.LinAlgError):
         _care_schur(A, B, Q, R, N)
     assert_allclose(care(A, B, Q, R, N), sla.solve_continuous_are(A, B, Q, R, s=N), rtol=0, atol=0)
+
+
+def _cancelling_cross_term(seed, n=4):
+    # a cost whose cross term cancels nearly all of Q: Q_bar = Q - N R^-1 N' = 1e-3 I beneath
+    # N R^-1 N' ~ 1e6, A_bar = A - B R^-1 N' with entries ~1e4, S up to 1e9
+    rng = np.random.default_rng(seed)
+    A, B = rng.normal(size=(n, n)), rng.normal(size=(n, 1))
+    N, R = 100.0 * rng.normal(size=(n, 1)), np.array([[1e-2]])
+    return A, B, N @ N.T / R[0, 0] + 1e-3 * np.eye(n), R, N
+
+
+@pytest.mark.parametrize("seed", [1, 7, 14])
+def test_a_cancelling_cross_term_is_solved_as_accurately_as_scipy(seed):
+    # the Hamiltonian formed with R^-1 loses the solution here: its Schur route's residual was
+    # 1e-5 to 3e-4 of the equation's terms against scipy's 5e-11 to 1e-10, without raising
+    A, B, Q, R, N = _cancelling_cross_term(seed)
+    S_sp = sla.solve_continuous_are(A, B, Q, R, s=N)
+    assert riccati_residual(A, B, Q, R, N, _care_schur(A, B, Q, R, N)) > 1e4 * riccati_residual(A, B, Q, R, N, S_sp)
+    S = care(A, B, Q, R, N)
+    assert riccati_residual(A, B, Q, R, N, S) <= 10.0 * riccati_residual(A, B, Q, R, N, S_sp)
+    K = np.linalg.solve(R, B.T @ S + N.T)
+    assert np.linalg.eigvals(A - B @ K).real.max() < 0
+
+
+def test_a_design_on_a_badly_scaled_plant_agrees_with_scipy():
+    # a 1-g drone (J = 1e-7 kg m^2, B's torque columns 1e7): the Schur route's gain was 1.6e-7 of
+    # its size from scipy's (residual 1.6e-7 against scipy's 1.3e-10); the residual check hands it to scipy
+    cfg = config_from_dict({"name": "c", "design_plant": {"mass": 0.001, "inertia": [1e-7, 1e-7, 1e-7],
+                                                          "pole_length": 0.01}})
+    d = design(cfg)
+    S_sp = sla.solve_continuous_are(d.A_a, d.B_a, d.Q_a, d.R_a, s=d.N_a)
+    K_sp = np.linalg.solve(d.R_a, d.B_a.T @ S_sp + d.N_a.T)
+    assert_allclose(d.K, K_sp, rtol=0, atol=1e-9 * np.abs(K_sp).max())
+
+
+def test_the_thesis_design_stays_on_the_schur_route():
+    # the residual check must not send the project's own designs to scipy's (slower) solver
+    d = design(config_from_dict({"name": "c"}))
+    S = _care_schur(d.A_a, d.B_a, d.Q_a, d.R_a, d.N_a)
+    assert riccati_residual(d.A_a, d.B_a, d.Q_a, d.R_a, d.N_a, S) < 1e-2 * RES_RTOL
+    assert_allclose(care(d.A_a, d.B_a, d.Q_a, d.R_a, d.N_a), S, rtol=0, atol=0)
+
+
+def test_riccati_residual_of_the_scalar_closed_form():
+    a, b, q, r = 4.0, 2.0, 1e-3, 7.0
+    s = r * (a + np.sqrt(a * a + b * b * q / r)) / (b * b)
+    M = [np.array([[v]]) for v in (a, b, q, r, 0.0)]
+    assert riccati_residual(*M, np.array([[s]])) < 1e-15
+    # s + 1: residual 2 a - (2 s + 1) b^2 / r over the largest term (s + 1)^2 b^2 / r
+    expected = abs(2 * a * (s + 1) - (s + 1) ** 2 * b * b / r + q) / ((s + 1) ** 2 * b * b / r)
+    assert_allclose(riccati_residual(*M, np.array([[s + 1.0]])), expected, rtol=1e-12)

@@ -3,7 +3,8 @@
 The FS-LQR augments the 16 plant states with the state-filter states z_q and the
 input-filter states z_r (25 states for the thesis's weights) and solves the cross-term
 LQR ``J = int x_a' Q_a x_a + 2 x_a' N_a u + u' R_a u dt`` (:func:`.lqr.care`: the ordered
-Schur form of the Hamiltonian, scipy's ``solve_continuous_are`` where R is poorly conditioned);
+Schur form of the Hamiltonian, scipy's ``solve_continuous_are`` where R is poorly conditioned
+or the Schur solution's residual is large);
 the tests check every gain against ``control.lqr`` and scipy's solver.  The Riccati solver accepts an indefinite cost
 silently, so the four assumptions of the thesis (R_a > 0, Q_bar >= 0, (A_bar, B_a)
 stabilizable, (A_bar, Q_bar^1/2) detectable) are checked first; a failure raises
