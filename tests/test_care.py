@@ -131,3 +131,34 @@ def test_riccati_residual_of_the_scalar_closed_form():
     # s + 1: residual 2 a - (2 s + 1) b^2 / r over the largest term (s + 1)^2 b^2 / r
     expected = abs(2 * a * (s + 1) - (s + 1) ** 2 * b * b / r + q) / ((s + 1) ** 2 * b * b / r)
     assert_allclose(riccati_residual(*M, np.array([[s + 1.0]])), expected, rtol=1e-12)
+
+
+def test_an_interrupt_during_care_prints_nothing(capfd):
+    # SIGTERM in a sweep is a KeyboardInterrupt raised wherever Python code runs; inside a
+    # LAPACK callback (schur's sort function, called from gees) f2py printed two lines to
+    # stderr ("capi_return is NULL", "Call-back cb_dselect_in_gees__user__routines failed.")
+    # on 49 of 60 such interrupts. The ordering runs without calling back into Python.
+    import signal
+
+    d = design(config_from_dict({"name": "c"}))
+    M = (d.A_a, d.B_a, d.Q_a, d.R_a, d.N_a)
+
+    def interrupt(*_):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    interrupted = 0
+    try:
+        for k in range(60):  # the alarm at 60 offsets across a few solves
+            signal.setitimer(signal.ITIMER_REAL, 3e-4 + 1e-5 * k)
+            try:
+                for _ in range(50):
+                    care(*M)
+            except KeyboardInterrupt:
+                interrupted += 1
+            finally:
+                signal.setitimer(signal.ITIMER_REAL, 0.0)
+    finally:
+        signal.signal(signal.SIGALRM, previous)
+    assert interrupted == 60
+    assert capfd.readouterr().err == ""

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import LinAlgError, lu_factor, lu_solve, matrix_balance, schur, solve_continuous_are
+from scipy.linalg.lapack import dtrsen
 
 from ..model.analysis import unreachable_unstable_modes
 from ..model.names import INPUT_NAMES
@@ -158,9 +159,17 @@ def _care_schur(A, B, Q, R, N) -> np.ndarray:
     e = np.round((np.log2(sca[n:]) - np.log2(sca[:n])) / 2)  # diag(D, D^-1), D a power of two
     sca = 2.0 ** np.r_[e, -e]
     H *= sca[:, None] / sca[None, :]
-    _, U, sdim = schur(H, output="real", sort="lhp", overwrite_a=True, check_finite=False)
-    if sdim != n:
-        raise LinAlgError(f"{sdim} stable eigenvalues of the Hamiltonian, not {n}")
+    # schur(sort="lhp") would order through a Python callback from LAPACK's gees, where a
+    # KeyboardInterrupt (a sweep's SIGTERM) makes f2py print to stderr; the same reordering
+    # (gees calls trsen with these eigenvalues: a 2x2 block's diagonal is its pair's real part)
+    # is done here with trsen directly
+    T, U = schur(H, output="real", overwrite_a=True, check_finite=False)
+    T, U, _, _, sdim, _, _, info = dtrsen((np.diag(T) < 0.0).astype(np.int32), T, U, job="N",
+                                          overwrite_t=True, overwrite_q=True)
+    if info != 0:
+        raise LinAlgError("the Hamiltonian's eigenvalues could not be separated for reordering")
+    if sdim != n or not np.all(np.diag(T)[:n] < 0.0):
+        raise LinAlgError(f"{np.count_nonzero(np.diag(T) < 0.0)} stable eigenvalues of the Hamiltonian, not {n}")
     u00, u10 = U[:n, :n], U[n:, :n]
     if 1.0 / np.linalg.cond(u00) < np.spacing(1.0):
         raise LinAlgError("U11 is singular")
