@@ -121,32 +121,17 @@ def run(args, out: Path) -> int:
     warm()
     print(f"numba kernels loaded (or compiled) before timing: {time.perf_counter() - t0:.2f} s")
 
-    # ------------------------------------------------------------------ poledrone sweep
-    t0 = time.perf_counter()
-    outcome = run_sweep(config, options=SweepOptions(grid=grid, zip=True, out=out, workers=workers, save_traces="none",
-                                                     seed=0),
-                        reporter=_Quiet())
-    t_sweep = time.perf_counter() - t0
-    counts = outcome.counts()
-    if outcome.ran != n:
-        raise SystemExit(f"the sweep ran {outcome.ran} points, expected {n} (is {out} a leftover folder?)")
-    print(f"poledrone sweep: {n} points, {workers} workers, {t_sweep:.2f} s end to end "
-          f"({n / t_sweep:.1f} points/s); status {counts}")
-    print()
-
-    # ------------------------------------------------------------------ python-control reference
+    # ------------------------------------------------------------------ python-control reference, set-up
     plan = plan_sweep(config, grid=grid, zip_=True, seed=0)
     if args.monte_carlo:  # the case's premise: every point flies the one design
         designed_on = {p.config.model_plant.mass for p in plan.points[:args.reference_runs + 1]}
         if designed_on != {0.5}:
             raise SystemExit(f"Monte Carlo points are designed on masses {designed_on}, expected the pinned 0.5 kg")
-    rows = {r["id"]: r for r in outcome.rows}
     T = np.arange(sim.n_steps + 1) * sim.dt
     z16 = np.zeros(16)
     pos = [IDX["x"], IDX["y"], IDX["z"]]
     window = T >= sim.window_start - 1e-12
     k = max(1, min(args.reference_runs, n))
-    walls, diffs = [], []
 
     def reference_run(cfg, timepts):
         """python-control's run of the point's loop over ``timepts``: (wall time s, response)."""
@@ -164,11 +149,30 @@ def run(args, out: Path) -> int:
     # untimed: the first call loads the compiled derivative and python-control's solver path, a
     # one-time cost (one to a few seconds here) that would otherwise inflate the first timed run
     warm_up, _ = reference_run(plan.points[0].config, T[:101])
+    before = [(point, *reference_run(point.config, T)) for point in plan.points[:k // 2]]
+
+    # ------------------------------------------------------------------ poledrone sweep
+    t0 = time.perf_counter()
+    outcome = run_sweep(config, options=SweepOptions(grid=grid, zip=True, out=out, workers=workers, save_traces="none",
+                                                     seed=0),
+                        reporter=_Quiet())
+    t_sweep = time.perf_counter() - t0
+    counts = outcome.counts()
+    if outcome.ran != n:
+        raise SystemExit(f"the sweep ran {outcome.ran} points, expected {n} (is {out} a leftover folder?)")
+    print(f"poledrone sweep: {n} points, {workers} workers, {t_sweep:.2f} s end to end "
+          f"({n / t_sweep:.1f} points/s); status {counts}")
+    print()
+
+    # ------------------------------------------------------------------ python-control reference, the rest
+    after = [(point, *reference_run(point.config, T)) for point in plan.points[k // 2:k]]
+    rows = {r["id"]: r for r in outcome.rows}
+    walls, diffs = [], []
     print(f"python-control input_output_response (defaults: RK45 rtol 1e-3 atol 1e-6) on the first {k} points "
-          f"(after an untimed {T[100]:g}-s warm-up run, {warm_up:.2f} s):")
-    for point in plan.points[:k]:
+          f"(after an untimed {T[100]:g}-s warm-up run, {warm_up:.2f} s; {len(before)} timed just before the sweep, "
+          f"{len(after)} just after it):")
+    for point, wall, resp in before + after:
         cfg = point.config
-        wall, resp = reference_run(cfg, T)
         walls.append(wall)
         states = np.asarray(resp.states).T
         err = np.linalg.norm(states[window][:, pos] - reference_positions(cfg.reference, T[window]), axis=1)
@@ -177,6 +181,9 @@ def run(args, out: Path) -> int:
         diffs.append(abs(rms - swept) / swept)
         print(f"  point {point.id} ({point.label()}): {walls[-1]:.2f} s; rms position error "
               f"{rms:.6g} m vs the sweep's {swept:.6g} m (rel. diff {diffs[-1]:.1e})", flush=True)
+    if before and after:
+        print(f"  mean before the sweep {statistics.fmean(w for _, w, _ in before):.2f} s, "
+              f"after it {statistics.fmean(w for _, w, _ in after):.2f} s")
     mean = statistics.fmean(walls)
     t_ref = mean * n
     ratio = t_ref / t_sweep
