@@ -242,6 +242,31 @@ def test_indefinite_Q_is_rejected():
         check_lqr_assumptions(-np.eye(1), np.eye(1), np.eye(1), np.eye(1), 2.0 * np.eye(1), names=("s",))
 
 
+def test_a_cross_term_cancelling_a_large_Q_is_not_called_indefinite():
+    # a tf input weight of gain 1e4 realizes C_r ~ 1e8: Q_a and N_a R_a^-1 N_a^T are ~1e16 in the
+    # input filters' block, where Q_bar is exactly zero; its rounding (eigenvalue -2 here) is not
+    # indefiniteness, and the design solves (the gain equal to scipy's)
+    g = 1e4
+    d = design(cfg({"input_weights": {k: {"tf": {"num": [0.03 * g, g], "den": [0.0015, 1.0]}}
+                                      for k in ("thrust", "tau_x", "tau_y", "tau_z")}}))
+    NRN = d.N_a @ np.linalg.solve(d.R_a, d.N_a.T)
+    assert np.abs(NRN).max() > 1e15 and np.linalg.eigvalsh(d.Q_a - NRN).min() < -1.0  # the case: rounding of -1 or less
+    P = sla.solve_continuous_are(d.A_a, d.B_a, d.Q_a, d.R_a, s=d.N_a)
+    assert_allclose(d.K, np.linalg.solve(d.R_a, d.B_a.T @ P + d.N_a.T), rtol=0, atol=1e-10 * np.abs(d.K).max())
+
+
+def test_a_mode_the_weights_barely_move_is_refused_with_the_reason():
+    # a 30 rad/s resonator at gain 1 leaves its own mode at -1.2e-7 +- 30j: inside the check's margin
+    # (1e-9 of the fastest mode, 7.2e-7), where rounding of a mode the cost does not see lands too
+    weights = {a: {"resonator": {"gain": 1.0, "omega": 30.0}} for a in "xy"}
+    with pytest.raises(DesignError, match=r"not stable to working accuracy: its slowest mode -1\.21e-07 ± 30j "
+                                          r"lies within 7\.2e-07 .*raise it") as info:
+        design(cfg({"state_weights": weights}))
+    assert "\n" not in str(info.value)
+    weights = {a: {"resonator": {"gain": 10.0, "omega": 30.0}} for a in "xy"}
+    assert design(cfg({"state_weights": weights})).closed_loop_poles[0].real < -1e-6
+
+
 def test_non_positive_R_is_rejected_directly():
     with pytest.raises(DesignError, match=r"R_a is not positive definite"):
         check_lqr_assumptions(-np.eye(2), np.eye(2), np.eye(2), np.diag([1.0, 0.0]), np.zeros((2, 2)),

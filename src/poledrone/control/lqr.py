@@ -26,6 +26,7 @@ from .errors import DesignError, quiet_numerics
 
 R_RTOL = 1e-12  # R_a counts as singular below this eigenvalue ratio
 R_COND_SCHUR = 1e6  # the Hamiltonian is formed with R^-1 up to this condition number of R; beyond, scipy's pencil
+QBAR_ROUNDING = 64  # Q_bar's eigenvalues count as negative below -(1e-9 |Q_bar| + this x n eps x |terms|)
 RES_RTOL = 1e-11  # the Schur route's Riccati residual, relative to the equation's terms, above which scipy's is tried
 
 
@@ -35,10 +36,15 @@ def check_lqr_assumptions(A, B, Q, R, N, *, names: tuple[str, ...]) -> None:
     if r_eigs.min() <= R_RTOL * max(1.0, r_eigs.max()):
         raise DesignError(_r_a_problem(R, r_eigs))
     R_inv = np.linalg.inv(R)
-    Q_bar = Q - N @ R_inv @ N.T
+    NRN = N @ R_inv @ N.T
+    Q_bar = Q - NRN
     Q_bar = 0.5 * (Q_bar + Q_bar.T)
     q_eigs, q_vecs = np.linalg.eigh(Q_bar)
-    if q_eigs.min() < -1e-9 * max(1.0, np.abs(q_eigs).max()):
+    # Q_bar is a difference: where the cross term cancels most of Q (an input filter's block, exactly
+    # zero for a square D_r), its rounding is of the size of the terms, not of Q_bar
+    rounding = QBAR_ROUNDING * Q.shape[0] * np.finfo(float).eps * max(np.abs(Q).max(initial=0.0),
+                                                                    np.abs(NRN).max(initial=0.0))
+    if q_eigs.min() < -(1e-9 * max(1.0, np.abs(q_eigs).max()) + rounding):
         raise DesignError(f"Q_bar = Q_a - N_a R_a^-1 N_a^T is indefinite (min eigenvalue {q_eigs.min():.3g})")
     A_bar = A - B @ R_inv @ N.T
     bad = unreachable_unstable_modes(A_bar, B)
@@ -210,8 +216,15 @@ def solve_lqr(A, B, Q, R, N, *, names: tuple[str, ...]) -> np.ndarray:
     except Exception as exc:  # scipy raises several types
         raise DesignError(f"the Riccati equation has no stabilizing solution ({' '.join(str(exc).split())})") from None
     K = np.asarray(K)
+    if not np.all(np.isfinite(K)):
+        raise DesignError("the Riccati equation has no finite solution (the gain is not finite)")
     poles = np.linalg.eigvals(A - B @ K)
     margin = 1e-9 * max(1.0, float(np.abs(poles).max()))
-    if not np.all(np.isfinite(K)) or poles.real.max() >= -margin:
-        raise DesignError(f"the LQR closed loop is not stable (max Re = {poles.real.max():.3g})")
+    slowest = poles[np.argmax(poles.real)]
+    if not slowest.real < -margin:
+        where = (f"lies within {margin:.2g} (1e-9 of the fastest mode) of the imaginary axis: a mode the weights "
+                 "barely move (a filter mode at a small weight: raise it) or one the cost does not see"
+                 if slowest.real < 0.0 else "is not in the left half-plane")
+        raise DesignError(f"the LQR closed loop is not stable to working accuracy: its slowest mode "
+                          f"{slowest.real:.3g}{f' ± {abs(slowest.imag):.4g}j' if abs(slowest.imag) > 1e-12 else ''} {where}")
     return K
