@@ -490,9 +490,10 @@ def test_riccati_gain_matches_control_lqr(which, request):
     # the gains agree to the solvers' accuracy relative to the gain's size
     assert_allclose(d.K, K_ctrl, rtol=1e-8, atol=1e-8 * np.abs(K_ctrl).max())
     # without slycot python-control solves with scipy's pencil and QZ; ours is the Hamiltonian's
-    # Schur form: the same subspace, the gains equal to rounding (measured 7e-14 of the gain's size)
+    # Schur form: the same subspace, the gains equal to rounding (measured 6.5e-14 and 8.2e-13 of
+    # the gain's size); relative to the gain's size only: its smallest entries are rounding themselves
     X, _, K_sp = control.care(d.A_a, d.B_a, d.Q_a, d.R_a, d.N_a, method="scipy")
-    assert_allclose(d.K, K_sp, rtol=1e-10, atol=1e-12 * np.abs(K_sp).max())
+    assert_allclose(d.K, K_sp, rtol=0, atol=1e-11 * np.abs(K_sp).max())
     assert_allclose(lqr_gain(d.A_a, d.B_a, d.Q_a, d.R_a, d.N_a), d.K, rtol=0, atol=0)
 
 
