@@ -6,12 +6,13 @@ first checks the thesis's assumptions (R > 0, Q_bar = Q - N R^-1 N' >= 0, (A_bar
 stabilizable, (A_bar, Q_bar^1/2) detectable, A_bar = A - B R^-1 N') and raises
 :class:`~.errors.DesignError` naming the first that fails, and the states to weight when the
 cost does not see a mode.  The Riccati equation is solved from the ordered real Schur form of
-its balanced Hamiltonian matrix (:func:`care`), about a third of the cost of scipy's solver (the
+its balanced Hamiltonian matrix (:func:`care`), about 40 % of the time of scipy's solver (the
 same equation through a (2n + m) pencil and a QZ decomposition), which it falls back to where R
 is poorly conditioned, the Schur route fails, or its solution's Riccati residual exceeds
 RES_RTOL of the equation's terms (the Hamiltonian, formed with R^-1, loses accuracy where the
-cross term cancels most of Q or the states are badly scaled).  On the project's designs the two
-agree to about 1e-13 (the tests hold every gain to ``control.lqr`` and to scipy's).
+cross term cancels most of Q or the states are badly scaled).  On the shipped configs' designs the
+gains agree to 1e-14 to 8e-12 of their size (the thesis design 7e-14, the badly scaled Crazyflie
+8e-12; the tests hold every gain to ``control.lqr`` and to scipy's).
 """
 
 from __future__ import annotations
@@ -141,7 +142,7 @@ def care(A, B, Q, R, N) -> np.ndarray:
 
 def riccati_residual(A, B, Q, R, N, S) -> float:
     """max |A'S + SA - (SB + N) R^-1 (B'S + N') + Q| over the largest element of its terms
-    A'S, (SB + N) R^-1 (B'S + N') and Q, for a symmetric S (SA = (A'S)'): 4e-16 to 2e-12 for
+    A'S, (SB + N) R^-1 (B'S + N') and Q, for a symmetric S (SA = (A'S)'): 4e-16 to 1.5e-12 for
     the shipped configs' designs; NaN for a non-finite S (it compares as failing)."""
     AtS = A.T @ S
     quad = (S @ B + N) @ np.linalg.solve(R, B.T @ S + N.T)
