@@ -29,6 +29,7 @@ R_RTOL = 1e-12  # R_a counts as singular below this eigenvalue ratio
 R_COND_SCHUR = 1e6  # the Hamiltonian is formed with R^-1 up to this condition number of R; beyond, scipy's pencil
 QBAR_ROUNDING = 64  # Q_bar's eigenvalues count as negative below -(1e-9 |Q_bar| + this x n eps x |terms|)
 RES_RTOL = 1e-11  # the Schur route's Riccati residual, relative to the equation's terms, above which scipy's is tried
+CL_MARGIN = 1e-9  # the closed loop's slowest mode must lie this share of its fastest one (at least 1) left of the axis
 
 
 def check_lqr_assumptions(A, B, Q, R, N, *, names: tuple[str, ...]) -> None:
@@ -121,9 +122,17 @@ def care(A, B, Q, R, N) -> np.ndarray:
     it too (its error, if any, propagates) and the solution with the smaller residual is returned
     (the check costs about 3 % of the Schur route; the thesis's design's residual is 7e-15).
 
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    Q : (n, n) symmetric array
+    R : (m, m) symmetric positive definite array
+    N : (n, m) array, the cross term (zeros for the plain LQR)
+
     Returns
     -------
-    S : (n, n) symmetric
+    S : (n, n) symmetric array
     """
     A, B, Q, R, N = (np.array(M, dtype=float, ndmin=2) for M in (A, B, Q, R, N))
     if np.linalg.cond(R) <= R_COND_SCHUR:
@@ -220,11 +229,11 @@ def solve_lqr(A, B, Q, R, N, *, names: tuple[str, ...]) -> np.ndarray:
     if not np.all(np.isfinite(K)):
         raise DesignError("the Riccati equation has no finite solution (the gain is not finite)")
     poles = np.linalg.eigvals(A - B @ K)
-    margin = 1e-9 * max(1.0, float(np.abs(poles).max()))
+    margin = CL_MARGIN * max(1.0, float(np.abs(poles).max()))
     slowest = poles[np.argmax(poles.real)]
     if not slowest.real < -margin:
-        where = (f"lies within {margin:.2g} (1e-9 of the fastest mode) of the imaginary axis: a mode the weights "
-                 "barely move (a filter mode at a small weight: raise it) or one the cost does not see"
+        where = (f"lies within {margin:.2g} ({CL_MARGIN:g} of the fastest mode) of the imaginary axis: "
+                 "a mode the weights barely move (a filter mode at a small weight: raise it) or one the cost does not see"
                  if slowest.real < 0.0 else "is not in the left half-plane")
         raise DesignError(f"the LQR closed loop is not stable to working accuracy: its slowest mode "
                           f"{slowest.real:.3g}{f' ± {abs(slowest.imag):.4g}j' if abs(slowest.imag) > 1e-12 else ''} {where}")
