@@ -162,3 +162,19 @@ def test_an_interrupt_during_care_prints_nothing(capfd):
         signal.signal(signal.SIGALRM, previous)
     assert interrupted == 60
     assert capfd.readouterr().err == ""
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_above_the_residual_threshold_the_smaller_residual_is_kept(seed, monkeypatch):
+    # with the threshold at 0 every solve asks scipy too; care must return whichever of the two
+    # solutions has the smaller residual (on these problems each route wins some)
+    import poledrone.control.lqr as lqr
+
+    monkeypatch.setattr(lqr, "RES_RTOL", 0.0)
+    rng = np.random.default_rng(seed)
+    A, B, Q, R, N = _random_problem(rng, n=6, m=2)
+    S_schur = _care_schur(A, B, Q, R, N)
+    S_sp = sla.solve_continuous_are(A, B, Q, R, s=N)
+    res_schur, res_sp = (riccati_residual(A, B, Q, R, N, X) for X in (S_schur, S_sp))
+    assert res_schur != res_sp
+    assert_allclose(care(A, B, Q, R, N), S_schur if res_schur < res_sp else S_sp, rtol=0, atol=0)
