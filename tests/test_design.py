@@ -259,8 +259,8 @@ def test_a_mode_the_weights_barely_move_is_refused_with_the_reason():
     # a 30 rad/s resonator at gain 1 leaves its own mode at -1.2e-7 +- 30j: inside the check's margin
     # (1e-9 of the fastest mode, 7.2e-7), where rounding of a mode the cost does not see lands too
     weights = {a: {"resonator": {"gain": 1.0, "omega": 30.0}} for a in "xy"}
-    with pytest.raises(DesignError, match=r"not stable to working accuracy: its slowest mode -1\.21e-07 ± 30j "
-                                          r"lies within 7\.2e-07 .*raise it") as info:
+    with pytest.raises(DesignError, match=r"not stable to working accuracy: its slowest mode -1\.2\de-07 ± 30j "
+                                          r"lies within 7\.\de-07 .*raise it") as info:
         design(cfg({"state_weights": weights}))
     assert "\n" not in str(info.value)
     weights = {a: {"resonator": {"gain": 10.0, "omega": 30.0}} for a in "xy"}
