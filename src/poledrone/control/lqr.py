@@ -150,9 +150,19 @@ def care(A, B, Q, R, N) -> np.ndarray:
 
 
 def riccati_residual(A, B, Q, R, N, S) -> float:
-    """max |A'S + SA - (SB + N) R^-1 (B'S + N') + Q| over the largest element of its terms
-    A'S, (SB + N) R^-1 (B'S + N') and Q, for a symmetric S (SA = (A'S)'): 4e-16 to 1.5e-12 for
-    the shipped configs' designs; NaN for a non-finite S (it compares as failing)."""
+    """The relative residual of S in the cross-term Riccati equation.
+
+    Parameters
+    ----------
+    A : (n, n); B : (n, m); Q : (n, n); R : (m, m); N : (n, m) — the LQR problem (:func:`care`)
+    S : (n, n) symmetric candidate solution
+
+    Returns
+    -------
+    res : max |A'S + SA - (SB + N) R^-1 (B'S + N') + Q| over the largest element of its terms
+        A'S, (SB + N) R^-1 (B'S + N') and Q (SA = (A'S)' for a symmetric S): 4e-16 to 1.5e-12 for
+        the shipped configs' designs; NaN for a non-finite S (it compares as failing)
+    """
     AtS = A.T @ S
     quad = (S @ B + N) @ np.linalg.solve(R, B.T @ S + N.T)
     scale = max(np.abs(AtS).max(), np.abs(quad).max(), np.abs(Q).max())
