@@ -1,8 +1,9 @@
 """Profiling aid: a Monte Carlo batch of the compiled kernel, to run under a profiler.
 
-One design (design plant 0.5 kg) flown on ``--lanes`` masses from 0.4 to 0.6 kg, the 15-s circle
-at dt = 1 ms, integrated as one batch ``--repeats`` times after an untimed warm-up; prints the
-minimum kernel time per lane.  It is the batch the README's Speed section profiles:
+One design (design plant 0.5 kg) flown on ``--lanes`` masses from 0.4 to 0.6 kg, the circle for
+``--steps`` steps of dt = 1 ms (default 15 s), integrated as one batch ``--repeats`` times after an
+untimed warm-up; prints the minimum kernel time per lane.  It is the batch the README's Speed
+section profiles:
 
     # where the time goes, by timer sampling (works without hardware counters)
     perf record -e cpu-clock -F 5000 -o perf.data python benchmarks/profile_kernel.py --dump-code code.bin
@@ -14,7 +15,8 @@ minimum kernel time per lane.  It is the batch the README's Speed section profil
         python benchmarks/profile_kernel.py --steps 3000 --repeats 1
 
 Under valgrind numba sees another CPU and compiles the kernels again (minutes, once per cache
-folder); give it a cache folder of its own (``NUMBA_CACHE_DIR``).  ``perf report`` shows the
+folder); give it a cache folder of its own (``NUMBA_CACHE_DIR``) and run it once before the two
+counted runs, or the first of them counts the compilation.  ``perf report`` shows the
 compiled code as ``[JIT]`` addresses; ``--dump-code`` writes the machine code of the memory mapping
 that holds the compiled integrator, and its start address, so the sampled addresses can be matched
 to the disassembly.
@@ -37,21 +39,38 @@ def mapping_of(address: int) -> tuple[int, int]:
     raise SystemExit(f"no memory mapping holds {address:#x}")
 
 
+def count(minimum: int):
+    """An argparse type: an integer of at least ``minimum``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum} (got {value})")
+        return value
+    return parse
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--lanes", type=int, default=32, help="runs in the batch (default 32, a sweep's batch)")
-    p.add_argument("--steps", type=int, default=15000, help="logged steps of 1 ms (default 15000: the 15-s circle)")
-    p.add_argument("--repeats", type=int, default=5, help="timed integrations after the warm-up (default 5)")
+    p.add_argument("--lanes", type=count(1), default=32, help="runs in the batch (default 32, a sweep's batch)")
+    p.add_argument("--steps", type=count(1), default=15000, help="logged steps of 1 ms (default 15000: the 15-s circle)")
+    p.add_argument("--repeats", type=count(0), default=5, help="timed integrations after the warm-up (default 5)")
     p.add_argument("--dump-code", type=Path, default=None,
                    help="write the machine code of the mapping that holds the compiled integrator here")
     args = p.parse_args(argv)
+    from poledrone.config.errors import ConfigError
     from poledrone.config.loader import config_from_dict
     from poledrone.control.design import design
     from poledrone.sim import kernel
     from poledrone.sim.simulate import prepare, simulate_prepared
 
-    base = config_from_dict({"name": "profile", "design_plant": {"mass": 0.5},
-                             "simulation": {"duration": args.steps * 1e-3}})
+    try:
+        base = config_from_dict({"name": "profile", "design_plant": {"mass": 0.5},
+                                 "simulation": {"duration": args.steps * 1e-3}})
+    except ConfigError as exc:  # e.g. fewer steps than a run needs
+        p.error(f"--steps {args.steps}: {exc.problems[0]}")
     shared = design(base)
     runs = []
     for i in range(args.lanes):
