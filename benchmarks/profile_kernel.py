@@ -55,7 +55,7 @@ def count(minimum: int):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--lanes", type=count(1), default=32, help="runs in the batch (default 32, a sweep's batch)")
-    p.add_argument("--steps", type=count(1), default=15000, help="logged steps of 1 ms (default 15000: the 15-s circle)")
+    p.add_argument("--steps", type=count(1), default=15000, help="logged steps of the default dt, 1 ms (default 15000: the 15-s circle)")
     p.add_argument("--repeats", type=count(0), default=5, help="timed integrations after the warm-up (default 5)")
     p.add_argument("--dump-code", type=Path, default=None,
                    help="write the machine code of the mapping that holds the compiled integrator here")
@@ -66,9 +66,10 @@ def main(argv=None) -> int:
     from poledrone.sim import kernel
     from poledrone.sim.simulate import prepare, simulate_prepared
 
+    dt = config_from_dict({"name": "profile"}).simulation.dt  # the config's default step
     try:
         base = config_from_dict({"name": "profile", "design_plant": {"mass": 0.5},
-                                 "simulation": {"duration": args.steps * 1e-3}})
+                                 "simulation": {"duration": args.steps * dt}})
     except ConfigError as exc:  # e.g. fewer steps than a run needs
         p.error(f"--steps {args.steps}: {exc.problems[0]}")
     shared = design(base)
