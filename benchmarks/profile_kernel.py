@@ -62,11 +62,12 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     from poledrone.config.errors import ConfigError
     from poledrone.config.loader import config_from_dict
+    from poledrone.config.simulation import SimulationConfig
     from poledrone.control.design import design
     from poledrone.sim import kernel
     from poledrone.sim.simulate import prepare, simulate_prepared
 
-    dt = config_from_dict({"name": "profile"}).simulation.dt  # the config's default step
+    dt = SimulationConfig().dt  # the config's default step
     try:
         base = config_from_dict({"name": "profile", "design_plant": {"mass": 0.5},
                                  "simulation": {"duration": args.steps * dt}})

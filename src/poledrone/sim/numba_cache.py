@@ -104,14 +104,15 @@ def cache_dir(*, kernel_dirs: Sequence[Path], environ: Mapping[str, str]) -> str
     if all(_writable(Path(d) / "__pycache__") for d in kernel_dirs):
         return None
     base = environ.get("XDG_CACHE_HOME") or os.path.join(environ.get("HOME") or os.path.expanduser("~"), ".cache")
-    folder = os.path.join(base, "poledrone", "numba", fingerprint(kernel_dirs))
+    fp = fingerprint(kernel_dirs)
+    folder = os.path.join(base, "poledrone", "numba", fp)
     try:  # made now, as numba would: permission bits alone do not say (root, a read-only mount)
         os.makedirs(folder, exist_ok=True)
         if os.access(folder, os.W_OK | os.X_OK):
             return folder
     except OSError:
         pass
-    return _private_temporary(fingerprint(kernel_dirs))
+    return _private_temporary(fp)
 
 
 def _private_temporary(fp: str) -> str | None:
