@@ -169,6 +169,25 @@ def test_controller_ss_closes_the_same_loop(fslqr):
     assert_same_spectrum(np.linalg.eigvals(A_cl), d.closed_loop_poles, rtol=1e-8)
 
 
+
+def test_controller_parts_fold_into_controller_ss(fslqr, plain_lqr):
+    """The input filters driven by du (controller_parts) are the folded controller (controller_ss):
+    Ac = Af + Ef Cc, Bc = Bf + Ef Dc; the state filters' rows do not read du, the filters' own
+    blocks are the filter bank's."""
+    Ac, Bc, Cc, Dc = fslqr.controller_ss()
+    Af, Bf, Ef, Cc2, Dc2 = fslqr.controller_parts()
+    nq = fslqr.bank.A_q.shape[0]
+    assert Ef.shape == (9, 4) and not Ef[:nq].any() and not Bf[nq:].any()
+    assert_allclose(Af + Ef @ Cc2, Ac, rtol=1e-13, atol=1e-13 * np.abs(Ac).max())
+    assert_allclose(Bf + Ef @ Dc2, Bc, rtol=1e-13, atol=1e-13 * np.abs(Bc).max())
+    assert_allclose(Af[nq:, nq:], fslqr.bank.A_r, rtol=0, atol=0)
+    assert_allclose(Ef[nq:], fslqr.bank.B_r, rtol=0, atol=0)
+    assert_allclose(Cc2, Cc, rtol=0, atol=0)
+    assert_allclose(Dc2, Dc, rtol=0, atol=0)
+    Af, Bf, Ef, Cc, Dc = plain_lqr.controller_parts()
+    assert Af.shape == (0, 0) and Bf.shape == (0, 16) and Ef.shape == (0, 4) and Cc.shape == (4, 0)
+    assert_allclose(Dc, -plain_lqr.K, rtol=0, atol=0)
+
 def test_sort_slowest_first():
     p = np.array([-10.0, -0.5 + 2j, -3.0, -0.5 - 2j, -100 + 1j])
     s = sort_slowest_first(p)

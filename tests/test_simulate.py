@@ -317,3 +317,26 @@ def test_prepare_many_is_prepare_of_each_point():
         mp.setattr(sim, "fastest_modes", broken)
         again = prepare_many(items[:3])
     assert [r.fastest_mode for r in again] == [r.fastest_mode for r in runs[:3]]
+
+
+def test_filter_slopes_are_the_folded_controller():
+    """The kernel drives the input filters by the command du it computes (Design.controller_parts);
+    the filters' slopes must equal the folded controller's dc/dt = Ac c + Bc e (Design.controller_ss)
+    at any state, e the state minus the position reference."""
+    from poledrone.sim.loop import closed_loop_derivative, loop_matrices
+
+    c = short(None, duration=0.2)
+    d = design(c)
+    m = loop_matrices(c, d)
+    Ac, Bc, _, _ = d.controller_ss()
+    nc = Ac.shape[0]
+    assert nc == 9 and np.abs(m.Ec).max() > 0  # FS-LQR: input filters driven by du
+    rng = np.random.default_rng(11)
+    ref = np.array([0.3, -0.2, 0.1])
+    for _ in range(4):
+        X = m.x0 + rng.normal(0, 0.1, m.x0.size)
+        e = X[:16].copy()
+        e[[IDX["x"], IDX["y"], IDX["z"]]] -= ref
+        got = closed_loop_derivative(m, X, ref=ref, noise16=np.zeros(16))[16:16 + nc]
+        want = Ac @ X[16:16 + nc] + Bc @ e
+        assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())

@@ -119,6 +119,29 @@ class Design:
         Cc = np.hstack([-K_q, -K_r])
         return Ac, Bc, Cc, -K_x
 
+    def controller_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The controller of :meth:`controller_ss` with its input filters driven by the command du.
+
+        Returns
+        -------
+        Af : (n_c, n_c), Bf : (n_c, 16), Ef : (n_c, 4), Cc : (4, n_c), Dc : (4, 16)
+            with dc/dt = Af c + Bf e + Ef du and du = Cc c + Dc e: Af = diag(A_q, A_r),
+            Bf = [B_q; 0], Ef = [0; B_r] (so ``Ac = Af + Ef Cc`` and ``Bc = Bf + Ef Dc``).
+            Computing du first and feeding it to the input filters costs 4 dense rows fewer
+            per evaluation than the folded ``Ac``, ``Bc``, whose input-filter rows are ``B_r K``.
+        """
+        n = len(STATE_NAMES)
+        K_x = self.K[:, :n]
+        if self.bank is None:
+            return np.zeros((0, 0)), np.zeros((0, n)), np.zeros((0, 4)), np.zeros((4, 0)), -K_x
+        b = self.bank
+        nq, nr = b.A_q.shape[0], b.A_r.shape[0]
+        K_q, K_r = self.K[:, n:n + nq], self.K[:, n + nq:]
+        Af = np.block([[b.A_q, np.zeros((nq, nr))], [np.zeros((nr, nq)), b.A_r]])
+        Bf = np.vstack([b.B_q, np.zeros((nr, n))])
+        Ef = np.vstack([np.zeros((nq, b.B_r.shape[1])), b.B_r])
+        return Af, Bf, Ef, np.hstack([-K_q, -K_r]), -K_x
+
 
 def sort_slowest_first(poles: np.ndarray) -> np.ndarray:
     """Sort eigenvalues by real part, closest to the imaginary axis first."""

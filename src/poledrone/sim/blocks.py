@@ -17,8 +17,10 @@ batch's shared sparsity pattern only adds ``0 * v`` terms, exact for finite v), 
 equals the single run bit for bit.
 
 The controller and the observer are one sparse linear map (:class:`Controller`): the union of
-the batch's nonzero entries of ``[dc; du; dxh] = G [c; e; xh; y_obs]`` (values per lane, or
-once for a batch that flies one design), summed row by row in column order.  The signals of an
+the batch's nonzero entries of ``[dc; du; dxh] = G [c; e; xh; y_obs; du]`` (values per lane, or
+once for a batch that flies one design), summed row by row in column order, the command du
+first: the input filters read the du just computed (``B_r du``) instead of the four dense rows
+``B_r K`` of the folded controller (115 entries instead of 207 for the FS-LQR).  The signals of an
 evaluation live in one register array ``R`` (rows ``layout.R_*``, one column per lane), so a
 block takes a handful of arrays and the inner loops create no array objects.
 """
@@ -55,12 +57,14 @@ plant_rhs = numba.njit(**BLOCK)(rhs_lanes)    # the model's plain code over lane
 
 FEW_LANES = 4  # below this many lanes the linear map runs lane by lane (see linear_map)
 
-Controller = namedtuple("Controller", "ustar cols vals row_start observer_feedback")
-"""ustar (4, nb) hover feed-forward, N, N m; the sparse map G: entry k adds vals[k, b] * v[cols[k]]
-to its row (entries row by row, columns ascending within a row), v = [c (n_c); e (16); xh (n_obs);
-y_obs (n_obs)], rows [dc/dt or c+ (n_c); du (4); dxh/dt or xh+ (n_obs)]; vals (nnz, nb), or
-(nnz, 1) when every lane flies the same design; row i's entries are row_start[i]:row_start[i + 1];
-observer_feedback (nb,) bool."""
+Controller = namedtuple("Controller", "ustar cols vals row_start row_out observer_feedback")
+"""ustar (4, nb) hover feed-forward, N, N m; the sparse map G: entry k adds vals[k, b] * w[cols[k]]
+to its row (entries row by row, columns ascending within a row), w = [v; z]: the input
+v = [c (n_c); e (16); xh (n_obs); y_obs (n_obs)] and the output z, rows [dc/dt or c+ (n_c); du (4);
+dxh/dt or xh+ (n_obs)]; the rows are evaluated in the order that lets a row read the outputs it
+needs (the command du first: the input filters are driven by it), evaluated row i writes z row
+row_out[i] and holds the entries row_start[i]:row_start[i + 1]; vals (nnz, nb), or (nnz, 1) when
+every lane flies the same design; observer_feedback (nb,) bool."""
 Actuators = namedtuple("Actuators", "mix unmix f_min f_max tau")
 """mix (4, 4, nb) rotor thrusts -> (T, tau); unmix its inverse; f_min, f_max (nb,) N; tau (nb,) s."""
 Noise = namedtuple("Noise", "values channels sample_times")
@@ -147,7 +151,8 @@ def controller_input(X, ref, ref_row, fb, nc, no, R, b0, b1):
 
 @numba.njit(**BLOCK)
 def linear_map(ctl: Controller, R, z, nz, b0, b1):
-    """z = G v: R[z:z + nz] from v = R[R_V:] (rows G does not touch are zero).
+    """z = G [v; z]: R[z:z + nz] from v = R[R_V:z] and the rows of z evaluated before (rows G does
+    not touch are zero).
 
     Each row is summed left to right over its entries in column order, whichever loop runs:
     across the lanes four entries at a time (SIMD; a loop per entry would cost more in loop
@@ -155,7 +160,7 @@ def linear_map(ctl: Controller, R, z, nz, b0, b1):
     bits.  ``vals`` with one column is one design shared by every lane (a Monte Carlo over the
     flown plant): read once per entry, which keeps a batch's working set in the L1 cache.
     """
-    cols, vals, start = ctl.cols, ctl.vals, ctl.row_start
+    cols, vals, start, out = ctl.cols, ctl.vals, ctl.row_start, ctl.row_out
     shared = vals.shape[1] == 1
     if b1 - b0 < FEW_LANES:
         for b in range(U(b0), U(b1)):
@@ -164,10 +169,10 @@ def linear_map(ctl: Controller, R, z, nz, b0, b1):
                 acc = 0.0
                 for k in range(start[i], start[i + 1]):
                     acc += vals[k, col] * R[R_V + cols[k], b]
-                R[z + i, b] = acc
+                R[z + out[i], b] = acc
         return
     for i in range(nz):
-        r = z + i
+        r = z + out[i]
         for b in range(U(b0), U(b1)):
             R[r, b] = 0.0
         k, end = start[i], start[i + 1]

@@ -53,8 +53,10 @@ class LoopMatrices:
     x0 : (n_tot,) initial [x; c; xh; rotor thrusts]
     p : (9,) flown plant (:func:`poledrone.model.plant.plant_vector`)
     ustar : (4,) hover feed-forward of the design plant
-    Ac, Bc, Cc, Dc : controller from e (16,) to du (4,); with a sample time Ac, Bc are the
-        discrete maps c+ = Ac c + Bc e
+    Ac, Bc, Ec, Cc, Dc : controller from e (16,) to du (4,): dc/dt = Ac c + Bc e + Ec du,
+        du = Cc c + Dc e (the input filters driven by the command, ``Design.controller_parts``);
+        with a sample time Ac, Bc are the discrete maps c+ = Ac c + Bc e of the whole controller
+        (``Design.controller_ss`` discretized) and Ec is zero
     Ao, Bo : (4, 4) observer, ``A_p + H C_p`` and ``[B_p, -H]`` (discrete maps with a sample time);
         zeros without an observer
     sample_every : controller sample time in steps of dt (0: continuous)
@@ -69,6 +71,7 @@ class LoopMatrices:
     ustar: np.ndarray
     Ac: np.ndarray
     Bc: np.ndarray
+    Ec: np.ndarray
     Cc: np.ndarray
     Dc: np.ndarray
     Ao: np.ndarray
@@ -105,7 +108,7 @@ class LoopMatrices:
 def loop_matrices(config: ExperimentConfig, design: Design) -> LoopMatrices:
     """Assemble the closed loop of ``config`` around ``design``."""
     sim, ctrl = config.simulation, config.controller
-    Ac, Bc, Cc, Dc = design.controller_ss()
+    Ac, Bc, Ec, Cc, Dc = design.controller_parts()
     nc = Ac.shape[0]
     obs = design.observer
     n_obs = N_OBS if obs is not None else 0
@@ -118,7 +121,9 @@ def loop_matrices(config: ExperimentConfig, design: Design) -> LoopMatrices:
     if ctrl.sample_time is not None:
         sample_every = whole_steps(ctrl.sample_time, sim.dt)
         Ts = sample_every * sim.dt
+        Ac, Bc, _, _ = design.controller_ss()  # sampled and held as a whole
         Ac, Bc = zoh(Ac, Bc, Ts)
+        Ec = np.zeros_like(Ec)
         Ao, Bo = zoh(Ao, Bo, Ts)
     plant = config.plant.params()
     x_plant, _ = hover(plant)
@@ -153,7 +158,7 @@ def loop_matrices(config: ExperimentConfig, design: Design) -> LoopMatrices:
     L = config.plant.pole_length
     return LoopMatrices(
         x0=np.concatenate([x_plant, np.zeros(nc), xh0, f0]), p=plant_vector(plant), ustar=ustar,
-        Ac=Ac, Bc=Bc, Cc=Cc, Dc=Dc, Ao=Ao, Bo=Bo,
+        Ac=Ac, Bc=Bc, Ec=Ec, Cc=Cc, Dc=Dc, Ao=Ao, Bo=Bo,
         use_obs=ctrl.feedback == "observer", n_obs=n_obs,
         pole_lim2=(L * math.sin(math.radians(sim.pole_limit_deg))) ** 2,
         noise=noise, lo=lo, hi=hi, sample_every=sample_every, delay_steps=whole_steps(ctrl.delay, sim.dt),
@@ -169,27 +174,33 @@ def schedule(m: LoopMatrices, *, nsub: int, nsteps: int) -> kernel.Schedule:
                            n_lag=m.n_lag, actuator=m.actuator)
 
 
-def _linear(mats: list[LoopMatrices]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _linear(mats: list[LoopMatrices]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The controller and observer of every lane as one sparse map (the batch's union of nonzeros).
 
-    G (rows [dc; du; dxh], columns [c; e; xh; y_obs]) stacks Ac, Bc / Cc, Dc / Ao, Bo.  Returns
-    cols, vals (nnz, nb) — or (nnz, 1) when every lane has the same G — and row_start.
+    G (rows [dc; du; dxh], columns [c; e; xh; y_obs] and then [dc; du; dxh] itself) stacks
+    Ac, Bc, Ec / Cc, Dc / Ao, Bo.  Its rows are evaluated du first, so the filters' rows read
+    the command they are driven by (Ec: columns of du).  Returns cols, vals (nnz, nb) — or
+    (nnz, 1) when every lane has the same G — row_start (over the rows in evaluation order) and
+    row_out (the row of G, i.e. of the output z, each evaluated row writes).
     """
     m0 = mats[0]
     nc, no = m0.n_ctrl, m0.n_obs
-    G = np.zeros((nc + N_U + no, nc + N_STATES + 2 * no, len(mats)))
+    nv, nz = nc + N_STATES + 2 * no, nc + N_U + no
+    G = np.zeros((nz, nv + nz, len(mats)))
     for b, m in enumerate(mats):
-        G[:nc, :nc, b], G[:nc, nc:nc + N_STATES, b] = m.Ac, m.Bc
+        G[:nc, :nc, b], G[:nc, nc:nc + N_STATES, b], G[:nc, nv + nc:nv + nc + N_U, b] = m.Ac, m.Bc, m.Ec
         G[nc:nc + N_U, :nc, b], G[nc:nc + N_U, nc:nc + N_STATES, b] = m.Cc, m.Dc
         if no:
             G[nc + N_U:, nc + N_STATES:nc + N_STATES + no, b] = m.Ao
-            G[nc + N_U:, nc + N_STATES + no:, b] = m.Bo
+            G[nc + N_U:, nc + N_STATES + no:nv, b] = m.Bo
+    row_out = np.concatenate([np.arange(nc, nc + N_U), np.arange(nc), np.arange(nc + N_U, nz)]).astype(np.int64)
+    G = G[row_out]  # du first: the only rows that read z (Ec) read du, computed by then
     rows, cols = np.nonzero(np.any(G != 0.0, axis=2))  # row-major: each row's columns ascending
     start = np.searchsorted(rows, np.arange(G.shape[0] + 1)).astype(np.int64)  # row i: start[i]:start[i + 1]
     vals = G[rows, cols, :]
     if np.array_equal(vals, np.repeat(vals[:, :1], vals.shape[1], axis=1)):  # one design for every lane
         vals = vals[:, :1]
-    return cols.astype(np.int64), np.ascontiguousarray(vals), start
+    return cols.astype(np.int64), np.ascontiguousarray(vals), start, row_out
 
 
 def lanes(mats: list[LoopMatrices]) -> dict:
@@ -197,10 +208,10 @@ def lanes(mats: list[LoopMatrices]) -> dict:
     last = lambda name, dtype=float: np.ascontiguousarray(np.stack([getattr(m, name) for m in mats], axis=-1),
                                                           dtype=dtype)
     m0 = mats[0]
-    cols, vals, start = _linear(mats)
+    cols, vals, start, row_out = _linear(mats)
     return dict(
         X=last("x0"), P=last("p"),
-        C=kernel.Controller(ustar=last("ustar"), cols=cols, vals=vals, row_start=start,
+        C=kernel.Controller(ustar=last("ustar"), cols=cols, vals=vals, row_start=start, row_out=row_out,
                             observer_feedback=last("use_obs", bool)),
         A=kernel.Actuators(mix=last("mix"), unmix=last("unmix"), f_min=last("f_min"), f_max=last("f_max"),
                            tau=last("tau")),
