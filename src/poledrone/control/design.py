@@ -99,6 +99,13 @@ class Design:
         """Names of the controller's own states (filter states), in order."""
         return self.augmented_states[len(STATE_NAMES):]
 
+    def _gains(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """K split by the states it feeds back: K_x (4, 16) plant, K_q (4, n_q) state filters,
+        K_r (4, n_r) input filters (both empty for plain LQR)."""
+        n = len(STATE_NAMES)
+        nq = 0 if self.bank is None else self.bank.A_q.shape[0]
+        return self.K[:, :n], self.K[:, n:n + nq], self.K[:, n + nq:]
+
     def controller_ss(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The controller as one LTI block from the error e (16,) to du (4,).
 
@@ -107,13 +114,12 @@ class Design:
         Ac : (n_c, n_c), Bc : (n_c, 16), Cc : (4, n_c), Dc : (4, 16)
             with dc/dt = Ac c + Bc e, du = Cc c + Dc e, c = [z_q; z_r].
         """
-        n = len(STATE_NAMES)
-        K_x = self.K[:, :n]
+        K_x, K_q, K_r = self._gains()
+        n = K_x.shape[1]
         if self.bank is None:
             return np.zeros((0, 0)), np.zeros((0, n)), np.zeros((4, 0)), -K_x
         b = self.bank
         nq = b.A_q.shape[0]
-        K_q, K_r = self.K[:, n:n + nq], self.K[:, n + nq:]
         Ac = np.block([[b.A_q, np.zeros((nq, b.A_r.shape[0]))], [-b.B_r @ K_q, b.A_r - b.B_r @ K_r]])
         Bc = np.vstack([b.B_q, -b.B_r @ K_x])
         Cc = np.hstack([-K_q, -K_r])
@@ -130,13 +136,12 @@ class Design:
             Computing du first and feeding it to the input filters costs 4 dense rows fewer
             per evaluation than the folded ``Ac``, ``Bc``, whose input-filter rows are ``B_r K``.
         """
-        n = len(STATE_NAMES)
-        K_x = self.K[:, :n]
+        K_x, K_q, K_r = self._gains()
+        n = K_x.shape[1]
         if self.bank is None:
             return np.zeros((0, 0)), np.zeros((0, n)), np.zeros((0, 4)), np.zeros((4, 0)), -K_x
         b = self.bank
         nq, nr = b.A_q.shape[0], b.A_r.shape[0]
-        K_q, K_r = self.K[:, n:n + nq], self.K[:, n + nq:]
         Af = np.block([[b.A_q, np.zeros((nq, nr))], [np.zeros((nr, nq)), b.A_r]])
         Bf = np.vstack([b.B_q, np.zeros((nr, n))])
         Ef = np.vstack([np.zeros((nq, b.B_r.shape[1])), b.B_r])

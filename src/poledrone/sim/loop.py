@@ -108,7 +108,11 @@ class LoopMatrices:
 def loop_matrices(config: ExperimentConfig, design: Design) -> LoopMatrices:
     """Assemble the closed loop of ``config`` around ``design``."""
     sim, ctrl = config.simulation, config.controller
-    Ac, Bc, Ec, Cc, Dc = design.controller_parts()
+    if ctrl.sample_time is None:
+        Ac, Bc, Ec, Cc, Dc = design.controller_parts()
+    else:  # sampled and held as a whole: the folded controller, discretized below
+        Ac, Bc, Cc, Dc = design.controller_ss()
+        Ec = np.zeros((Ac.shape[0], N_U))
     nc = Ac.shape[0]
     obs = design.observer
     n_obs = N_OBS if obs is not None else 0
@@ -121,9 +125,7 @@ def loop_matrices(config: ExperimentConfig, design: Design) -> LoopMatrices:
     if ctrl.sample_time is not None:
         sample_every = whole_steps(ctrl.sample_time, sim.dt)
         Ts = sample_every * sim.dt
-        Ac, Bc, _, _ = design.controller_ss()  # sampled and held as a whole
         Ac, Bc = zoh(Ac, Bc, Ts)
-        Ec = np.zeros_like(Ec)
         Ao, Bo = zoh(Ao, Bo, Ts)
     plant = config.plant.params()
     x_plant, _ = hover(plant)
