@@ -220,7 +220,8 @@ def test_a_diverging_run_gives_metrics_without_warnings(recwarn):
     from poledrone.experiment import run_experiment
 
     out = run_experiment(load_config(CONFIGS / "circle.yaml", overrides=["simulation.duration=0.5"]), write=False)
-    blown = dataclasses.replace(out.result, du=out.result.du * 1e200)  # the last logged steps of a blow-up
+    # the last logged steps of a blow-up, folded from the traces (tally=None: a result of traces alone)
+    blown = dataclasses.replace(out.result, du=out.result.du * 1e200, tally=None)
     m = compute_metrics(blown, config=out.config)
     assert m.control_energy == float("inf")
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]

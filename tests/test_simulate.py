@@ -259,7 +259,8 @@ def test_too_stiff_loop_is_refused_with_a_reason():
 
 def test_end_of_step_checks_judge_and_log_each_running_lane():
     """kernel.check_and_log after step 3 (rows 0..3 logged): every state row counts for finiteness
-    (a controller state too), then the pole limit, then the bounds; a lane that stopped is left alone."""
+    (a controller state too), then the pole limit, then the bounds (the states out of bounds as a
+    bit mask); a lane that stopped is left alone.  Without a log (states None) it judges alike."""
     from poledrone.sim import kernel
     from poledrone.sim.layout import COMPLETED, DIVERGED, OUT_OF_BOUNDS, P_A, P_B, POLE_DROPPED, RUNNING
 
@@ -276,10 +277,18 @@ def test_end_of_step_checks_judge_and_log_each_running_lane():
     n_valid = np.zeros(nb, np.int64)
     n_valid[6] = 2
     states = np.full((nb, 10, n_tot), -7.0)
-    running = kernel.check_and_log(X, step, lim, status, n_valid, states)
+    start = status.copy(), n_valid.copy()
+    outside = np.zeros(nb, np.int64)
+    running = kernel.check_and_log(X, step, lim, status, n_valid, outside, states)
     assert running == 1
     assert_array_equal(status, [RUNNING, DIVERGED, DIVERGED, POLE_DROPPED, OUT_OF_BOUNDS, OUT_OF_BOUNDS, COMPLETED])
     assert_array_equal(n_valid[1:], [step + 1, step + 1, step + 2, step + 2, step + 2, 2])
+    assert_array_equal(outside, [0, 0, 0, 0, 1 << IDX["x"], 1 << IDX["z"], 0])
+    unlogged = start[0].copy(), start[1].copy(), np.zeros(nb, np.int64)
+    assert kernel.check_and_log(X, step, lim, unlogged[0], unlogged[1], unlogged[2], None) == running
+    assert_array_equal(unlogged[0], status)
+    assert_array_equal(unlogged[1], n_valid)
+    assert_array_equal(unlogged[2], outside)
     for b in (0, 3, 4, 5):  # running or stopped at this row: the row is logged
         assert_array_equal(states[b, step + 1], X[:, b])
     assert (states[6] == -7.0).all() and (states[:, step + 2:] == -7.0).all()

@@ -1,5 +1,8 @@
 """Summary metrics of a run.  Names are a contract: sweeps, baselines and CI compare them.
 
+The integrator folds every logged row into running sums and extremes as it goes
+(:mod:`poledrone.sim.tally` defines them); this module turns them into :class:`Metrics`.
+
 Whole run: peak angles, tilt, pole tilt, thrust and torque extremes, control energy,
 status and end time.  Evaluation window ``[simulation.window_start, end]``: position
 error; circle radius and phase lag (a circular mean); set-point final error, settling time, overshoot;
@@ -20,14 +23,13 @@ import numpy as np
 
 from ..config.reference import CircleReference, SetpointReference
 from ..config.schema import ExperimentConfig
-from ..model.names import IDX
+from ..model.names import N_STATES
 
-if TYPE_CHECKING:  # only a type here: reading metric tables need not import numba
+if TYPE_CHECKING:  # only types here: reading metric tables need not import numba
     from ..sim.simulate import SimResult
+    from ..sim.tally import RunTally
 
-SETTLING_FRACTION = 0.05  # settling band: 5 % of the initial distance to the set-point
-OBSERVED = ("a", "va", "b", "vb")
-_READ = ("x", "y", "z", "roll", "pitch", "yaw", "a", "b")  # the states every run's metrics read
+OBSERVED = ("a", "va", "b", "vb")  # the observer's estimates, in the order of SimResult.estimates
 
 
 @dataclass(frozen=True)
@@ -81,14 +83,6 @@ class Metrics:
         return out
 
 
-def _peak(values: np.ndarray) -> float:
-    return float(np.max(np.abs(values))) if values.size else math.nan
-
-
-def _trapz(y: np.ndarray, t: np.ndarray) -> float:
-    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t))) if t.size > 1 else 0.0
-
-
 def circular_mean_deg(angle_rad: np.ndarray) -> float:
     """Mean of angles on the unit circle: the angle of the mean of e^{j angle}, degrees in (-180, 180].
 
@@ -113,120 +107,113 @@ def _mean_direction_deg(cos_mean: float, sin_mean: float) -> float:
     return 180.0 if deg == -180.0 else deg
 
 
-def _unit(u: np.ndarray, v: np.ndarray, norm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(u, v) / norm, and (1, 0) (angle 0) where norm is 0, as atan2(v, u) gives for +0 (atan2 of a
-    negative zero u is +-pi; the drone exactly at the centre has no direction either way)."""
-    zero = norm == 0.0
-    safe = np.where(zero, 1.0, norm)
-    return np.where(zero, 1.0, u / safe), v / safe
-
-
 def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
-    """Compute :class:`Metrics` from a run's traces.
+    """Compute :class:`Metrics` of a run from its tally (:mod:`poledrone.sim.tally`, where each
+    metric's running sum or extreme is defined), or, for a result built from traces alone, from
+    its traces folded through the same tally.
 
     A run that diverged logs huge values before the non-finite step; squaring them overflows to
     inf, which is the right metric (an infinite control energy), not a warning for the user.
     """
+    tally = result.tally if result.tally is not None else fold_traces(result, config=config)
     with np.errstate(over="ignore", invalid="ignore"):
-        return _metrics(result, config=config)
+        return _finish(tally, result=result, config=config)
 
 
-def _metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
-    # No trigonometric function per sample where a monotone map or an identity of unit vectors
-    # does the same.  The logs are time-first (a row per sample): each series a metric reads is
-    # copied out once (contiguous), so the later passes do not stride through the whole log.
-    t = result.time
-    x = {k: result.states[:, IDX[k]].copy() for k in _READ + (("va", "vb") if result.estimates is not None else ())}
-    L = config.plant.pole_length
-    n = t.size
+def fold_traces(result: SimResult, *, config: ExperimentConfig) -> RunTally:
+    """The tally of a result's traces (rows ``result.time``), as the integrator folds them."""
+    from ..sim import tally as tl
+
+    n = result.time.size
+    V = np.zeros((n, tl.N_V))
+    V[:, tl.V_X:tl.V_X + N_STATES] = result.states
+    if result.estimates is not None:
+        V[:, tl.V_EST:tl.V_EST + len(OBSERVED)] = result.estimates
+    V[:, tl.V_U:tl.V_U + 4] = result.inputs
+    V[:, tl.V_DU:tl.V_DU + 4] = result.du
+    V[:, tl.V_REF:tl.V_REF + 3] = result.reference
+    rotors = result.rotor_thrust is not None
+    if rotors:
+        V[:, tl.V_ROTOR:tl.V_ROTOR + 4] = result.rotor_thrust
+        V[:, tl.V_ROTOR_CMD:tl.V_ROTOR_CMD + 4] = result.rotor_command
+    if result.disturbance_force is not None:
+        V[:, tl.V_FORCE:tl.V_FORCE + 3] = result.disturbance_force
+    acc = tl.fresh(1)[0]
+    tl.tally_rows(acc, np.ascontiguousarray(result.time, float), V, tl.window_row(config, result.time),
+                  tl.lane_par(config, rotor_bounds=result.rotor_bounds), np.int64(tl.reference_kind(config)),
+                  result.estimates is not None, rotors)
+    return tl.RunTally(sums=acc, rows=n, estimates=result.estimates is not None, rotors=rotors)
+
+
+def _nanmax(*values: float) -> float:
+    """The largest value, NaN if any is NaN (numpy's rule)."""
+    return math.nan if any(math.isnan(v) for v in values) else max(values)
+
+
+def _finish(tally: RunTally, *, result: SimResult, config: ExperimentConfig) -> Metrics:
+    from ..sim import tally as tl
+
+    a = tally.sums.tolist()  # Python floats: every metric a float, not a numpy scalar
+    n = tally.rows
     nan = math.nan
-    a, b = x["a"], x["b"]
-    roll, pitch = x["roll"], x["pitch"]
-    u = result.inputs.T.copy()
-    ref = result.reference.T.copy()
-    err = [x[k] - ref[i] for i, k in enumerate("xyz")]
-    err_norm = np.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
-    # the window [window_start, end] is a slice: t is increasing
-    w = slice(int(np.searchsorted(t, config.simulation.window_start - 1e-12)), n)
-    w_err = err_norm[w]
-    du = result.du.T.copy()
-    du2 = du[0] * du[0] + du[1] * du[1] + du[2] * du[2] + du[3] * du[3]
-    # peaks of monotone maps are the maps of the extreme arguments (arccos falls, arcsin rises):
-    # one inverse trigonometric function per metric instead of one per sample
+    L = config.plant.pole_length
+    nw = a[tl.A_W_ROWS]
+    windowed = nw > 0
+    # peaks of monotone maps are the maps of the extreme arguments (arccos falls, arcsin rises)
     if n:
-        tilt = math.acos(min(max(float(np.min(np.cos(roll) * np.cos(pitch))), -1.0), 1.0))
-        pole = math.asin(min(max(float(np.sqrt(np.max(a * a + b * b))) / L, 0.0), 1.0))
-        pole_axis = math.asin(min(max(float(np.max([_peak(a), _peak(b)])) / L, 0.0), 1.0))
+        tilt = math.acos(min(max(float(a[tl.A_COSCOS]), -1.0), 1.0))
+        pole = math.asin(min(max(math.sqrt(a[tl.A_POLE2]) / L, 0.0), 1.0))
+        pole_axis = math.asin(min(max(_nanmax(a[tl.A_A], a[tl.A_B]) / L, 0.0), 1.0))
     else:
         tilt = pole = pole_axis = nan
+    peak = (lambda k: float(a[k])) if n else (lambda k: nan)
     fields = dict(
         status=result.status,
         end_time_s=float(result.end_time),
-        max_abs_roll_deg=math.degrees(_peak(roll)),
-        max_abs_pitch_deg=math.degrees(_peak(pitch)),
-        max_abs_yaw_deg=math.degrees(_peak(x["yaw"])),
+        max_abs_roll_deg=math.degrees(peak(tl.A_ROLL)),
+        max_abs_pitch_deg=math.degrees(peak(tl.A_PITCH)),
+        max_abs_yaw_deg=math.degrees(peak(tl.A_YAW)),
         max_tilt_deg=math.degrees(tilt),
         max_pole_tilt_deg=math.degrees(pole),
         max_pole_axis_deg=math.degrees(pole_axis),
-        max_thrust_N=float(np.max(u[0])) if n else nan,
-        min_thrust_N=float(np.min(u[0])) if n else nan,
-        max_abs_torque_Nm=float(np.max([_peak(u[1]), _peak(u[2]), _peak(u[3])])),  # NaN if any is
-        control_energy=_trapz(du2, t),
-        rms_position_error_m=float(np.sqrt(np.mean(w_err * w_err))) if w_err.size else nan,
-        max_position_error_m=float(np.max(w_err)) if w_err.size else nan,
-        max_abs_z_error_m=_peak(err[2][w]) if w_err.size else nan,
+        max_thrust_N=peak(tl.A_T_MAX),
+        min_thrust_N=peak(tl.A_T_MIN),
+        max_abs_torque_Nm=peak(tl.A_TORQUE),
+        control_energy=float(a[tl.A_ENERGY]),
+        rms_position_error_m=math.sqrt(a[tl.A_W_ERR2] / nw) if windowed else nan,
+        max_position_error_m=float(a[tl.A_W_ERR]) if windowed else nan,
+        max_abs_z_error_m=float(a[tl.A_W_ZERR]) if windowed else nan,
     )
     reference = config.reference
     if isinstance(reference, CircleReference):
-        cx, cy = reference.center
-        dx, dy = x["x"][w] - cx, x["y"][w] - cy
-        rx, ry = ref[0, w] - cx, ref[1, w] - cy
-        radius = np.hypot(dx, dy)
-        # phase lag: the reference's angle ahead of the drone's, atan2(rx, ry) - atan2(dx, dy), as the
-        # unit vector e^{j theta_ref} e^{-j theta_drone} (no angle per sample), then its circular mean
-        cr, sr = _unit(ry, rx, np.hypot(rx, ry))
-        cd, sd = _unit(dy, dx, radius)
-        mean_r = float(np.mean(radius)) if radius.size else nan
+        mean_r = a[tl.A_W_RADIUS] / nw if windowed else nan
         fields.update(
-            mean_radius_m=mean_r,
+            mean_radius_m=float(mean_r),
             radius_error_pct=100.0 * (mean_r - reference.radius) / reference.radius,
-            phase_lag_deg=(_mean_direction_deg(float(np.mean(cr * cd + sr * sd)), float(np.mean(sr * cd - cr * sd)))
-                           if radius.size else nan),
+            phase_lag_deg=_mean_direction_deg(a[tl.A_W_COS] / nw, a[tl.A_W_SIN] / nw) if windowed else nan,
         )
     elif isinstance(reference, SetpointReference):
-        target = np.asarray(reference.position)
-        pos0 = np.array([x[k][0] for k in "xyz"]) if n else np.full(3, nan)
-        step = target - pos0
-        d0 = float(np.linalg.norm(step))
-        outside = np.nonzero(err_norm > SETTLING_FRACTION * d0)[0]
-        if not outside.size:
+        last = int(a[tl.A_OUTSIDE])
+        if last < 0:
             settle = 0.0
-        elif outside[-1] == n - 1:
+        elif last == n - 1:
             settle = nan  # still outside the band at the end: it never settled
         else:
-            settle = float(t[outside[-1]])
-        over = [
-            100.0 * max(0.0, float(np.max((x[name] - target[k]) * np.sign(step[k])))) / abs(step[k])
-            for k, name in enumerate("xyz") if abs(step[k]) > 1e-12
-        ]
-        reached = bool(w_err.size)  # a run that stopped before the window has no set-point metrics
-        fields.update(
-            final_position_error_m=float(err_norm[-1]) if reached else nan,
-            settling_time_s=settle if reached else nan,
-            overshoot_pct=(float(max(over)) if over else 0.0) if reached else nan,
+            settle = float(a[tl.A_OUTSIDE_T])
+        over = [100.0 * max(0.0, float(a[tl.A_OVER + k])) / abs(a[tl.A_STEP + k])
+                for k in range(3) if abs(a[tl.A_STEP + k]) > 1e-12]
+        fields.update(  # a run that stopped before the window has no set-point metrics
+            final_position_error_m=float(a[tl.A_LAST_ERR]) if windowed else nan,
+            settling_time_s=settle if windowed else nan,
+            overshoot_pct=(float(max(over)) if over else 0.0) if windowed else nan,
         )
-    if result.rotor_thrust is not None:
-        f_min, f_max = result.rotor_bounds
-        cmd = result.rotor_command
-        at_bound = np.any((cmd <= f_min) | (cmd >= f_max), axis=1)
-        fields["max_rotor_thrust_N"] = float(np.max(result.rotor_thrust)) if n else nan
-        fields["saturation_fraction"] = float(np.mean(at_bound)) if n else nan
+    if tally.rotors:
+        fields["max_rotor_thrust_N"] = peak(tl.A_ROTOR)
+        fields["saturation_fraction"] = a[tl.A_AT_BOUND] / n if n else nan
     if result.disturbed:
-        fields["max_disturbance_force_N"] = _peak(np.linalg.norm(result.disturbance_force, axis=1))
-    if result.estimates is not None:
+        fields["max_disturbance_force_N"] = peak(tl.A_FORCE)
+    if tally.estimates:
         fields["observer_rms_error"] = {
-            name: (float(np.sqrt(np.mean((result.estimates[w, k] - x[name][w]) ** 2)))
-                   if w_err.size else nan)
-            for k, name in enumerate(OBSERVED)
+            name: math.sqrt(a[tl.A_W_EST2 + k] / nw) if windowed else nan for k, name in enumerate(OBSERVED)
         }
     return Metrics(**fields)

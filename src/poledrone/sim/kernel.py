@@ -28,9 +28,10 @@ from .blocks import (  # noqa: F401  (the named tuples are the kernel's argument
     step_filters,
 )
 from .layout import (
-    COMPLETED, DIVERGED, IMPULSE_ROWS, N_PLANT, OUT_OF_BOUNDS, P_A, P_B, POLE_DROPPED, PUSH_J, PUSH_STEP,
-    PUSH_TO_POLE, R_CMD, R_DELAYED, R_NOISE, RUNNING, STAGES,
+    ACT_IDEAL, COMPLETED, DIVERGED, IMPULSE_ROWS, N_FORCE, N_PLANT, N_ROTORS, N_U, OUT_OF_BOUNDS, P_A, P_B,
+    POLE_DROPPED, PUSH_J, PUSH_STEP, PUSH_TO_POLE, R_CMD, R_DELAYED, R_F, R_F_CMD, R_NOISE, R_U, RUNNING, STAGES,
 )
+from .tally import V_DU, V_EST, V_FORCE, V_REF, V_ROTOR, V_ROTOR_CMD, V_U, V_X, Tally, tally_row  # noqa: F401
 
 _impulse_jump = numba.njit(**BLOCK)(impulse_jump)
 
@@ -66,10 +67,11 @@ def apply_pushes(X, step, pushes, P, b, scratch):
 
 # --------------------------------------------------------------------------- integration
 @numba.njit(**BLOCK)
-def check_and_log(X, step, lim: Limits, status, n_valid, states):
-    """After logged step ``step``: log row ``step + 1`` of every running lane, and stop those that
-    diverged, dropped the pole or left their bounds (status, rows logged); returns the number
-    still running.
+def check_and_log(X, step, lim: Limits, status, n_valid, outside, states):
+    """After logged step ``step``: log row ``step + 1`` of every running lane (unless ``states`` is
+    None), and stop those that diverged, dropped the pole or left their bounds (status, rows
+    logged; ``outside`` the bit mask 2^i of the states i out of bounds); returns the number still
+    running.
 
     One pass over a lane's states logs and tests them (a sum of 0 * x is 0 when every state is
     finite, NaN otherwise).  A lane that diverged here has logged ``step + 1`` rows, so the row
@@ -82,7 +84,8 @@ def check_and_log(X, step, lim: Limits, status, n_valid, states):
         nonfinite = 0.0
         for i in range(X.shape[0]):
             v = X[i, b]
-            states[b, step + 1, i] = v
+            if states is not None:
+                states[b, step + 1, i] = v
             nonfinite += 0.0 * v
         if not nonfinite == 0.0:
             status[b], n_valid[b] = DIVERGED, step + 1
@@ -93,14 +96,39 @@ def check_and_log(X, step, lim: Limits, status, n_valid, states):
         for i in range(N_PLANT):
             if X[i, b] < lim.lo[i, b] or X[i, b] > lim.hi[i, b]:
                 status[b], n_valid[b] = OUT_OF_BOUNDS, step + 2
+                outside[b] |= np.int64(1) << i
         if status[b] == RUNNING:
             running += 1
     return running
 
 
 @numba.njit(**BLOCK)
+def tally_lane(X, R, ustar, ref, ref_row, force, force_row, T: Tally, nc, no, actuator, step, dt, b):
+    """Fold lane b's logged row ``step`` into its tally: the state X[:, b] of the row, the signals
+    of its first evaluation (R), the reference row ``ref_row`` and the force held over the step."""
+    v = T.row
+    for i in range(N_PLANT):
+        v[V_X + i] = X[i, b]
+    for j in range(no):
+        v[V_EST + j] = X[N_PLANT + nc + j, b]
+    for r in range(N_U):
+        v[V_U + r] = R[R_U + r, b]
+        v[V_DU + r] = R[R_U + r, b] - ustar[r, b]  # as the signal log computes du
+    for k in range(3):
+        v[V_REF + k] = ref[ref_row, k]
+    rotors = actuator != ACT_IDEAL
+    if rotors:
+        for i in range(N_ROTORS):
+            v[V_ROTOR + i] = R[R_F + i, b]
+            v[V_ROTOR_CMD + i] = R[R_F_CMD + i, b]
+    for k in range(N_FORCE):
+        v[V_FORCE + k] = force[force_row, k, b]
+    tally_row(T.acc[b], step, step * dt, v, T.window_row[b], T.par[b], T.kind, no > 0, rotors)
+
+
+@numba.njit(**BLOCK)
 def integrate(X, ref, dt, P, C: Controller, A: Actuators, force, pushes, N: Noise, L: Limits, sz: Schedule,
-              w: Work, states, signals, status, n_valid, slope):
+              w: Work, T: Tally, states, signals, status, n_valid, outside, slope):
     """RK4 over a batch of lanes.
 
     Parameters
@@ -114,8 +142,12 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, force, pushes, N: Nois
         compiles this function without the impulse code (a run without pushes, the common
         case, does not pay for its compilation)
     w : a zeroed :class:`Work` (:func:`~poledrone.sim.blocks.work`)
-    states : (nb, nsteps + 1, n_tot), signals : (nb, nsteps + 1, N_SIG) — filled up to n_valid[b]
-    status, n_valid : (nb,) int — layout status code, logged rows
+    T : the batch's :class:`~poledrone.sim.tally.Tally`, every logged row of a lane folded into T.acc[b]
+    states : (nb, nsteps + 1, n_tot), signals : (nb, nsteps + 1, N_SIG) — filled up to n_valid[b];
+        both None for a run that keeps no traces (numba then compiles the integrator without the
+        logs, and only the tally records the rows)
+    status, n_valid, outside : (nb,) int — layout status code, logged rows, the bit mask 2^i of the
+        states i out of bounds at the last row (zeros on entry)
     slope : (n_tot, nb) — dX/dt at the last logged row of each lane that did not diverge (with
         ``nsteps = 0``: at the initial state); a diverged lane's column is left as it was
     """
@@ -131,8 +163,9 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, force, pushes, N: Nois
         status[b] = RUNNING
         if pushes is not None:
             apply_pushes(X, first, pushes, P, b, impulse)
-        for i in range(nt):
-            states[b, 0, i] = X[i, b]
+        if states is not None:
+            for i in range(nt):
+                states[b, 0, i] = X[i, b]
     running = nb
     for step in range(sz.nsteps + 1):
         final = step == sz.nsteps or running == 0  # nothing more to integrate: evaluate row `step` only
@@ -161,7 +194,9 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, force, pushes, N: Nois
                     for b in range(nb):  # row of a lane that ended here (it is still at that row's state)
                         ended = status[b] != RUNNING and status[b] != DIVERGED and n_valid[b] == step + 1
                         if status[b] == RUNNING or ended:
-                            log_signals(R, src, C.ustar, force, frow, sz.actuator, signals, step, b)
+                            if signals is not None:
+                                log_signals(R, src, C.ustar, force, frow, sz.actuator, signals, step, b)
+                            tally_lane(X, R, C.ustar, ref, 2 * g, force, frow, T, nc, no, sz.actuator, step, dt, b)
                         if ended:
                             for i in range(nt):
                                 slope[i, b] = K[i, b]
@@ -182,4 +217,4 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, force, pushes, N: Nois
             for b in range(nb):
                 if status[b] == RUNNING:
                     apply_pushes(X, step + 1, pushes, P, b, impulse)
-        running = check_and_log(X, step, L, status, n_valid, states)
+        running = check_and_log(X, step, L, status, n_valid, outside, states)

@@ -35,6 +35,7 @@ from .blocks import work
 from .disturbances import force_schedule, push_table
 from .layout import ACT_IDEAL, ACT_ROTORS, N_OBS, N_ROTORS, N_SIG, N_U, STAGES
 from .noise import NoiseSchedule, noise_schedule
+from .tally import KIND_OTHER, N_PAR, batch_tally
 
 STABILITY_LIMIT = 2.5  # |lambda| h kept below this (RK4's region reaches 2.6 in every left-half direction)
 MAX_SUBSTEPS = 1000     # a loop stiffer than this per dt is refused, not integrated
@@ -286,9 +287,10 @@ def _slopes(m: LoopMatrices, a: dict, X: np.ndarray, *, noise16: np.ndarray, for
                             channels=np.arange(N_STATES, dtype=np.int64), sample_times=np.ones(N_STATES)))
     sz = schedule(m, nsub=1, nsteps=0)._replace(sample_every=-1 if m.sample_every > 0 else 0)
     out = np.empty((n, k))
-    kernel.integrate(ref=np.zeros((1, 3)), dt=1.0, sz=sz, w=work(sz=sz, n_tot=n, nb=k), states=np.empty((k, 1, n)),
-                     signals=np.zeros((k, 1, N_SIG)), status=np.zeros(k, np.int64), n_valid=np.zeros(k, np.int64),
-                     slope=out, **a)
+    kernel.integrate(ref=np.zeros((1, 3)), dt=1.0, sz=sz, w=work(sz=sz, n_tot=n, nb=k),
+                     T=batch_tally(window_rows=[0] * k, par=[np.zeros(N_PAR)] * k, kind=KIND_OTHER),
+                     states=np.empty((k, 1, n)), signals=np.zeros((k, 1, N_SIG)), status=np.zeros(k, np.int64),
+                     n_valid=np.zeros(k, np.int64), outside=np.zeros(k, np.int64), slope=out, **a)
     return out
 
 

@@ -35,6 +35,7 @@ from .loop import (
 )
 from .references import reference_positions
 from .result import ESTIMATE_NAMES, SimResult, build_result, log_grid
+from .tally import batch_tally, lane_par, reference_kind, window_row
 
 __all__ = ["ESTIMATE_NAMES", "MAX_SUBSTEPS", "STABILITY_LIMIT", "LoopMatrices", "PreparedRun", "SimResult",
            "SimulationError", "closed_loop_derivative", "fastest_mode", "loop_matrices", "prepare", "prepare_many", "simulate",
@@ -110,13 +111,15 @@ def prepare_many(items: list[tuple[ExperimentConfig, Design]]) -> list[PreparedR
     return out
 
 
-def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None) -> list[SimResult]:
+def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None, traces: bool = True) -> list[SimResult]:
     """Integrate prepared runs that share shapes, reference, dt and duration in one compiled RK4 call.
 
     Parameters
     ----------
     runs : all must share ``_group_key`` (their ``batch_key`` up to the substeps)
     substeps : force a number of substeps (default: the largest any member needs)
+    traces : keep the per-row traces; without them (a sweep that keeps none) the results carry
+        the status, message and tally only, and the integrator writes no logs
 
     Raises
     ------
@@ -138,18 +141,23 @@ def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None) -
     h = dt / nsub
     ref = reference_positions(config0.reference, np.arange(2 * nsteps * nsub + 1) * (h / 2))
     nb, n_tot = len(mats), mats[0].x0.size
-    states = np.empty((nb, nsteps + 1, n_tot))  # rows past n_valid[b] are never read
-    signals = np.empty((nb, nsteps + 1, N_SIG))  # the kernel writes every column a result reads (rotor ones with rotors)
-    status = np.zeros(nb, np.int64)
-    n_valid = np.zeros(nb, np.int64)
-    sz = schedule(mats[0], nsub=nsub, nsteps=nsteps)
-    kernel.integrate(ref=ref, dt=dt, sz=sz, w=work(sz=sz, n_tot=n_tot, nb=nb), states=states, signals=signals,
-                     status=status, n_valid=n_valid, slope=np.empty((n_tot, nb)), **lanes(mats))
-    wall = (_time.perf_counter() - t0) / nb
+    # rows past n_valid[b] are never read; the kernel writes every column a result reads (rotor ones with rotors)
+    states = np.empty((nb, nsteps + 1, n_tot)) if traces else None
+    signals = np.empty((nb, nsteps + 1, N_SIG)) if traces else None
+    status, n_valid, outside = (np.zeros(nb, np.int64) for _ in range(3))
     grid = log_grid(config0)  # equal for the batch: equal reference, dt and duration
+    T = batch_tally(window_rows=[window_row(r.config, grid[0]) for r in runs],
+                    par=[lane_par(r.config, rotor_bounds=(float(r.loop.f_min), float(r.loop.f_max))) for r in runs],
+                    kind=reference_kind(config0))
+    sz = schedule(mats[0], nsub=nsub, nsteps=nsteps)
+    kernel.integrate(ref=ref, dt=dt, sz=sz, w=work(sz=sz, n_tot=n_tot, nb=nb), T=T, states=states, signals=signals,
+                     status=status, n_valid=n_valid, outside=outside, slope=np.empty((n_tot, nb)), **lanes(mats))
+    wall = (_time.perf_counter() - t0) / nb
     return [
-        build_result(r.config, r.design, r.loop, states[b, : n_valid[b]], signals[b, : n_valid[b]], int(status[b]),
-                     r.fastest_mode, nsub, h, wall, unstable_step=nsub < r.substeps, grid=grid)
+        build_result(r.config, r.design, r.loop, states[b, : n_valid[b]] if traces else None,
+                     signals[b, : n_valid[b]] if traces else None, rows=int(n_valid[b]), code=int(status[b]),
+                     outside=int(outside[b]), sums=T.acc[b].copy(), lam=r.fastest_mode, nsub=nsub, h=h, wall=wall,
+                     unstable_step=nsub < r.substeps, grid=grid)
         for b, r in enumerate(runs)
     ]
 

@@ -54,12 +54,15 @@ class Batch:
 
 
 def warm() -> None:
-    """Compile (or load from numba's disk cache) the simulation kernels in this process."""
+    """Compile (or load from numba's disk cache) the simulation kernels in this process: the
+    integrator with traces and without (a sweep that keeps none)."""
     from ..control.design import design
-    from ..sim.simulate import simulate
+    from ..sim.simulate import prepare, simulate_prepared
 
     config = ExperimentConfig(simulation=SimulationConfig(duration=0.1, dt=0.001))
-    simulate(config, design(config))
+    run = prepare(config, design(config))
+    for traces in (True, False):
+        simulate_prepared([run], traces=traces)
 
 
 def _openblas() -> list[tuple[ctypes.CDLL, str]]:
@@ -249,7 +252,7 @@ def _simulate_group(members: list, batch: Batch, rows: dict[str, Row]) -> None:
     from ..sim.simulate import SimulationError, simulate_prepared
 
     try:
-        results = simulate_prepared([run for _, run in members])
+        results = simulate_prepared([run for _, run in members], traces=batch.save_traces != "none")
     except SimulationError as exc:  # a loop too stiff to integrate; same substeps: the whole group
         for task, _ in members:
             rows[task.id] = Row(id=task.id, values=task.values, status=SIMULATION_FAILED,
