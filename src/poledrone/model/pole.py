@@ -67,6 +67,7 @@ PARAM_NAMES = ("m", "Jx", "Jy", "Jz", "L", "g", "m_p", "l_c", "I_p")
 PARAM_UNITS = ("kg", "kg m^2", "kg m^2", "kg m^2", "m", "m/s^2", "kg", "m", "kg m^2")
 N_PARAMS = 9
 N_TRIG = 6  #: rows of :func:`rhs_lanes`'s scratch: cos and sin of roll, pitch, yaw
+TRIG_COS_ROLL, TRIG_COS_PITCH = 0, 2  #: its rows of cos(roll) and cos(pitch)
 
 
 def rhs_coupled(x, u, p, f_ext, out):

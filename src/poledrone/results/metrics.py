@@ -138,11 +138,12 @@ def fold_traces(result: SimResult, *, config: ExperimentConfig) -> RunTally:
         V[:, tl.V_ROTOR_CMD:tl.V_ROTOR_CMD + 4] = result.rotor_command
     if result.disturbance_force is not None:
         V[:, tl.V_FORCE:tl.V_FORCE + 3] = result.disturbance_force
-    acc = tl.fresh(1)[0]
-    tl.tally_rows(acc, np.ascontiguousarray(result.time, float), V, tl.window_row(config, result.time),
-                  tl.lane_par(config, rotor_bounds=result.rotor_bounds), np.int64(tl.reference_kind(config)),
+    acc = tl.fresh(1)
+    par = tl.lane_par(config, rotor_bounds=result.rotor_bounds)[:, None].copy()
+    tl.tally_rows(acc, np.ascontiguousarray(result.time, float), V, np.zeros((tl.N_V, 1)), np.ones(1, np.bool_),
+                  np.array([tl.window_row(config, result.time)], np.int64), par, np.int64(tl.reference_kind(config)),
                   result.estimates is not None, rotors)
-    return tl.RunTally(sums=acc, rows=n, estimates=result.estimates is not None, rotors=rotors)
+    return tl.RunTally(sums=acc[:, 0], rows=n, estimates=result.estimates is not None, rotors=rotors)
 
 
 def _nanmax(*values: float) -> float:

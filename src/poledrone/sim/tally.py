@@ -10,7 +10,8 @@ hand) through the same function.
 
 The row (:data:`N_V` values, offsets ``V_*``): the 16 plant states (the model's order), the
 observer estimates a, va, b, vb, the thrust and torques the plant receives, those minus the hover
-feed-forward (du), the position reference, the rotor thrusts and commands, the disturbance force.
+feed-forward (du), the position reference, the rotor thrusts and commands, the disturbance force,
+and the cosines of roll and pitch.
 
 Maxima and minima follow numpy's ``max`` and ``min``: NaN once any value is NaN.  Sums run in row
 order (a run alone and the same run in a batch sum alike: the lanes never mix).
@@ -25,7 +26,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .blocks import BLOCK, LEAF
+from .blocks import BLOCK, LEAF, U
 from ..config.reference import CircleReference, SetpointReference
 from ..config.schema import ExperimentConfig
 from ..model.names import IDX
@@ -44,7 +45,8 @@ V_REF = V_DU + N_U             # position reference (3), m
 V_ROTOR = V_REF + 3            # rotor thrusts delivered (4), N
 V_ROTOR_CMD = V_ROTOR + N_ROTORS  # rotor commands before saturation (4), N
 V_FORCE = V_ROTOR_CMD + N_ROTORS  # disturbance force (3), N
-N_V = V_FORCE + N_FORCE
+V_COS = V_FORCE + N_FORCE      # cos(roll), cos(pitch) (2): the integrator's plant has them at hand
+N_V = V_COS + 2
 POSITION = (P_X, P_Y, P_Z)
 ESTIMATED = (P_A, P_VA, P_B, P_VB)  # the plant states the estimates V_EST.. estimate, in order
 
@@ -67,10 +69,11 @@ N_ACC = A_FORCE + 1
 
 SETTLING_FRACTION = 0.05  # settling band: 5 % of the initial distance to the set-point
 
-Tally = namedtuple("Tally", "acc window_row par kind row")
-"""The kernel's tally of a batch (:func:`batch_tally`): acc (nb, N_ACC) the accumulators,
-window_row (nb,) int the first row of each lane's evaluation window, par (nb, N_PAR) the lanes'
-parameters (``PAR_*``), kind the batch's reference kind (``KIND_*``), row (N_V,) scratch."""
+Tally = namedtuple("Tally", "acc window_row par kind row on")
+"""The kernel's tally of a batch (:func:`batch_tally`), lanes last: acc (N_ACC, nb) the
+accumulators, window_row (nb,) int the first row of each lane's evaluation window, par (N_PAR, nb)
+the lanes' parameters (``PAR_*``), kind the batch's reference kind (``KIND_*``); scratch: row
+(N_V, nb) the values of a row, on (nb,) bool the lanes that log it."""
 
 
 @dataclass(frozen=True)
@@ -120,19 +123,21 @@ def lane_par(config: ExperimentConfig, *, rotor_bounds: tuple[float, float] | No
 
 
 def batch_tally(*, window_rows: list[int], par: list[np.ndarray], kind: int) -> Tally:
-    """A fresh :class:`Tally` of a batch: a lane's first window row and parameters each."""
-    return Tally(acc=fresh(len(par)), window_row=np.asarray(window_rows, np.int64),
-                 par=np.ascontiguousarray(np.stack(par)), kind=np.int64(kind), row=np.zeros(N_V))
+    """A fresh :class:`Tally` of a batch: a lane's first window row and parameters (N_PAR,) each."""
+    nb = len(par)
+    return Tally(acc=fresh(nb), window_row=np.asarray(window_rows, np.int64),
+                 par=np.ascontiguousarray(np.stack(par, axis=-1)), kind=np.int64(kind), row=np.zeros((N_V, nb)),
+                 on=np.zeros(nb, np.bool_))
 
 
 def fresh(nb: int) -> np.ndarray:
-    """The accumulators of ``nb`` lanes before any row, (nb, N_ACC)."""
-    acc = np.zeros((nb, N_ACC))
+    """The accumulators of ``nb`` lanes before any row, (N_ACC, nb)."""
+    acc = np.zeros((N_ACC, nb))
     for k in (A_ROLL, A_PITCH, A_YAW, A_POLE2, A_A, A_B, A_T_MAX, A_TORQUE, A_W_ERR, A_W_ZERR, A_ROTOR, A_FORCE):
-        acc[:, k] = -math.inf
-    acc[:, A_OVER:A_OVER + 3] = -math.inf
-    acc[:, A_COSCOS] = acc[:, A_T_MIN] = math.inf
-    acc[:, A_OUTSIDE] = -1.0
+        acc[k] = -math.inf
+    acc[A_OVER:A_OVER + 3] = -math.inf
+    acc[A_COSCOS] = acc[A_T_MIN] = math.inf
+    acc[A_OUTSIDE] = -1.0
     return acc
 
 
@@ -149,87 +154,129 @@ def _down(m, v):
 
 
 @numba.njit(**LEAF)
-def _unit(u, v, norm):
-    """(u, v) / norm, and (1, v) where norm is 0 (the direction angle 0; v is then 0)."""
-    if norm == 0.0:
-        return 1.0, v
-    return u / norm, v / norm
+def _sign(s):
+    """numpy's sign: -1, 0 or 1, NaN for NaN."""
+    return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else (0.0 if s == 0.0 else s))
+
+
+@numba.njit(**LEAF)
+def _keep(on, new, old):
+    """``new`` for a lane that logs the row, ``old`` for one that does not."""
+    return new if on else old
 
 
 @numba.njit(**BLOCK)
-def tally_row(acc, k, t, v, window_row, par, kind, estimates, rotors):
-    """Fold logged row ``k`` (time ``t``, s; values ``v`` (N_V,), offsets ``V_*``) into one lane's
-    accumulators ``acc`` (N_ACC,); rows come in order, from 0.  ``window_row``: the first row of
-    the evaluation window; ``par`` (N_PAR,); ``kind``: KIND_*; ``estimates``, ``rotors``: whether
-    the row's estimates and rotor values are set."""
-    roll, pitch = v[V_X + P_ROLL], v[V_X + P_PITCH]
-    acc[A_ROLL] = _up(acc[A_ROLL], abs(roll))
-    acc[A_PITCH] = _up(acc[A_PITCH], abs(pitch))
-    acc[A_YAW] = _up(acc[A_YAW], abs(v[V_X + P_YAW]))
-    acc[A_COSCOS] = _down(acc[A_COSCOS], math.cos(roll) * math.cos(pitch))  # tilt: arccos of its minimum
-    a, b = v[V_X + P_A], v[V_X + P_B]
-    acc[A_POLE2] = _up(acc[A_POLE2], a * a + b * b)
-    acc[A_A] = _up(acc[A_A], abs(a))
-    acc[A_B] = _up(acc[A_B], abs(b))
-    acc[A_T_MAX] = _up(acc[A_T_MAX], v[V_U])
-    acc[A_T_MIN] = _down(acc[A_T_MIN], v[V_U])
-    for r in range(1, N_U):
-        acc[A_TORQUE] = _up(acc[A_TORQUE], abs(v[V_U + r]))
-    d0, d1, d2, d3 = v[V_DU], v[V_DU + 1], v[V_DU + 2], v[V_DU + 3]
-    du2 = d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3
-    if k > 0:  # control energy: the trapezoid rule over the logged instants
-        acc[A_ENERGY] += 0.5 * (du2 + acc[A_DU2]) * (t - acc[A_T])
-    acc[A_DU2], acc[A_T] = du2, t
-    x, y, z = v[V_X + P_X], v[V_X + P_Y], v[V_X + P_Z]
-    ex, ey, ez = x - v[V_REF], y - v[V_REF + 1], z - v[V_REF + 2]
-    err = math.sqrt(ex * ex + ey * ey + ez * ez)
-    if k >= window_row:
-        acc[A_W_ROWS] += 1.0
-        acc[A_W_ERR2] += err * err
-        acc[A_W_ERR] = _up(acc[A_W_ERR], err)
-        acc[A_W_ZERR] = _up(acc[A_W_ZERR], abs(ez))
-        if kind == KIND_CIRCLE:
-            # phase lag: the reference's angle ahead of the drone's, atan2(rx, ry) - atan2(dx, dy), as the
-            # unit vector e^{j theta_ref} e^{-j theta_drone} (no angle per row); its mean's angle is the lag
-            dx, dy = x - par[PAR_CX], y - par[PAR_CY]
-            rx, ry = v[V_REF] - par[PAR_CX], v[V_REF + 1] - par[PAR_CY]
-            radius = math.hypot(dx, dy)
-            cr, sr = _unit(ry, rx, math.hypot(rx, ry))
-            cd, sd = _unit(dy, dx, radius)
-            acc[A_W_RADIUS] += radius
-            acc[A_W_COS] += cr * cd + sr * sd
-            acc[A_W_SIN] += sr * cd - cr * sd
-        if estimates:
-            for j in range(N_OBS):
-                e = v[V_EST + j] - v[V_X + ESTIMATED[j]]
-                acc[A_W_EST2 + j] += e * e
+def tally_lanes(acc, k, t, V, on, window_row, par, kind, estimates, rotors):
+    """Fold logged row ``k`` (time ``t``, s) of the lanes b with on[b] into their accumulators
+    acc[:, b] (N_ACC, nb); rows come in order, from 0.
+
+    V (N_V, nb) the row's values (offsets ``V_*``), window_row (nb,) the first row of each
+    lane's evaluation window, par (N_PAR, nb), kind KIND_*, estimates and rotors: whether the
+    rows carry estimates and rotor values.  Every lane is computed and the lanes that do not log
+    the row keep their accumulators: each loop over the lanes is short and free of branches, so
+    the compiler turns it into SIMD instructions across lanes.
+    """
+    nb = V.shape[1]
+    later = k > 0
+    for b in range(U(0), U(nb)):  # whole run: peaks, tilt, pole, thrust and torque extremes
+        o = on[b]
+        acc[A_ROLL, b] = _keep(o, _up(acc[A_ROLL, b], abs(V[V_X + P_ROLL, b])), acc[A_ROLL, b])
+        acc[A_PITCH, b] = _keep(o, _up(acc[A_PITCH, b], abs(V[V_X + P_PITCH, b])), acc[A_PITCH, b])
+        acc[A_YAW, b] = _keep(o, _up(acc[A_YAW, b], abs(V[V_X + P_YAW, b])), acc[A_YAW, b])
+        # tilt: the arccos of the minimum of cos(roll) cos(pitch)
+        acc[A_COSCOS, b] = _keep(o, _down(acc[A_COSCOS, b], V[V_COS, b] * V[V_COS + 1, b]), acc[A_COSCOS, b])
+        a, bb = V[V_X + P_A, b], V[V_X + P_B, b]
+        acc[A_POLE2, b] = _keep(o, _up(acc[A_POLE2, b], a * a + bb * bb), acc[A_POLE2, b])
+        acc[A_A, b] = _keep(o, _up(acc[A_A, b], abs(a)), acc[A_A, b])
+        acc[A_B, b] = _keep(o, _up(acc[A_B, b], abs(bb)), acc[A_B, b])
+        acc[A_T_MAX, b] = _keep(o, _up(acc[A_T_MAX, b], V[V_U, b]), acc[A_T_MAX, b])
+        acc[A_T_MIN, b] = _keep(o, _down(acc[A_T_MIN, b], V[V_U, b]), acc[A_T_MIN, b])
+        torque = _up(_up(abs(V[V_U + 1, b]), abs(V[V_U + 2, b])), abs(V[V_U + 3, b]))
+        acc[A_TORQUE, b] = _keep(o, _up(acc[A_TORQUE, b], torque), acc[A_TORQUE, b])
+        acc[A_ROWS, b] = _keep(o, k + 1.0, acc[A_ROWS, b])
+    for b in range(U(0), U(nb)):  # control energy: the trapezoid rule over the logged instants
+        o = on[b]
+        d0, d1, d2, d3 = V[V_DU, b], V[V_DU + 1, b], V[V_DU + 2, b], V[V_DU + 3, b]
+        du2 = d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3
+        energy = acc[A_ENERGY, b] + 0.5 * (du2 + acc[A_DU2, b]) * (t - acc[A_T, b])
+        acc[A_ENERGY, b] = _keep(o and later, energy, acc[A_ENERGY, b])
+        acc[A_DU2, b] = _keep(o, du2, acc[A_DU2, b])
+        acc[A_T, b] = _keep(o, t, acc[A_T, b])
+    for b in range(U(0), U(nb)):  # the evaluation window: position error
+        w = on[b] and k >= window_row[b]
+        ex, ey, ez = V[V_X + P_X, b] - V[V_REF, b], V[V_X + P_Y, b] - V[V_REF + 1, b], V[V_X + P_Z, b] - V[V_REF + 2, b]
+        err = math.sqrt(ex * ex + ey * ey + ez * ez)
+        acc[A_W_ROWS, b] = _keep(w, acc[A_W_ROWS, b] + 1.0, acc[A_W_ROWS, b])
+        acc[A_W_ERR2, b] = _keep(w, acc[A_W_ERR2, b] + err * err, acc[A_W_ERR2, b])
+        acc[A_W_ERR, b] = _keep(w, _up(acc[A_W_ERR, b], err), acc[A_W_ERR, b])
+        acc[A_W_ZERR, b] = _keep(w, _up(acc[A_W_ZERR, b], abs(ez)), acc[A_W_ZERR, b])
+    if kind == KIND_CIRCLE:
+        # phase lag: the reference's angle ahead of the drone's, atan2(rx, ry) - atan2(dx, dy), as the
+        # unit vector e^{j theta_ref} e^{-j theta_drone} (no angle per row); its mean's angle is the lag.
+        # A zero vector has the direction (1, 0) (angle 0), as atan2 gives for +0.
+        for b in range(U(0), U(nb)):
+            w = on[b] and k >= window_row[b]
+            dx, dy = V[V_X + P_X, b] - par[PAR_CX, b], V[V_X + P_Y, b] - par[PAR_CY, b]
+            rx, ry = V[V_REF, b] - par[PAR_CX, b], V[V_REF + 1, b] - par[PAR_CY, b]
+            radius = math.sqrt(dx * dx + dy * dy)
+            r_ref = math.sqrt(rx * rx + ry * ry)
+            cr = 1.0 if r_ref == 0.0 else ry / r_ref
+            sr = rx / (1.0 if r_ref == 0.0 else r_ref)
+            cd = 1.0 if radius == 0.0 else dy / radius
+            sd = dx / (1.0 if radius == 0.0 else radius)
+            acc[A_W_RADIUS, b] = _keep(w, acc[A_W_RADIUS, b] + radius, acc[A_W_RADIUS, b])
+            acc[A_W_COS, b] = _keep(w, acc[A_W_COS, b] + (cr * cd + sr * sd), acc[A_W_COS, b])
+            acc[A_W_SIN, b] = _keep(w, acc[A_W_SIN, b] + (sr * cd - cr * sd), acc[A_W_SIN, b])
+    if estimates:
+        for j in range(N_OBS):
+            for b in range(U(0), U(nb)):
+                w = on[b] and k >= window_row[b]
+                e = V[V_EST + j, b] - V[V_X + ESTIMATED[j], b]
+                acc[A_W_EST2 + j, b] = _keep(w, acc[A_W_EST2 + j, b] + e * e, acc[A_W_EST2 + j, b])
     if kind == KIND_SETPOINT:
         if k == 0:  # the step from the initial position; the settling band is a fraction of its length
-            s0, s1, s2 = par[PAR_TX] - x, par[PAR_TY] - y, par[PAR_TZ] - z
-            acc[A_STEP], acc[A_STEP + 1], acc[A_STEP + 2] = s0, s1, s2
-            acc[A_D0] = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+            for b in range(U(0), U(nb)):
+                o = on[b]
+                s0 = par[PAR_TX, b] - V[V_X + P_X, b]
+                s1 = par[PAR_TY, b] - V[V_X + P_Y, b]
+                s2 = par[PAR_TZ, b] - V[V_X + P_Z, b]
+                acc[A_STEP, b] = _keep(o, s0, acc[A_STEP, b])
+                acc[A_STEP + 1, b] = _keep(o, s1, acc[A_STEP + 1, b])
+                acc[A_STEP + 2, b] = _keep(o, s2, acc[A_STEP + 2, b])
+                acc[A_D0, b] = _keep(o, math.sqrt(s0 * s0 + s1 * s1 + s2 * s2), acc[A_D0, b])
         for i in range(3):
-            s = acc[A_STEP + i]
-            sign = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else (0.0 if s == 0.0 else s))  # numpy's sign
-            acc[A_OVER + i] = _up(acc[A_OVER + i], (v[V_X + POSITION[i]] - par[PAR_TX + i]) * sign)
-        if err > SETTLING_FRACTION * acc[A_D0]:
-            acc[A_OUTSIDE], acc[A_OUTSIDE_T] = k, t
-        acc[A_LAST_ERR] = err
+            for b in range(U(0), U(nb)):
+                over = (V[V_X + POSITION[i], b] - par[PAR_TX + i, b]) * _sign(acc[A_STEP + i, b])
+                acc[A_OVER + i, b] = _keep(on[b], _up(acc[A_OVER + i, b], over), acc[A_OVER + i, b])
+        for b in range(U(0), U(nb)):
+            ex, ey, ez = V[V_X + P_X, b] - V[V_REF, b], V[V_X + P_Y, b] - V[V_REF + 1, b], V[V_X + P_Z, b] - V[V_REF + 2, b]
+            err = math.sqrt(ex * ex + ey * ey + ez * ez)
+            out = on[b] and err > SETTLING_FRACTION * acc[A_D0, b]
+            acc[A_OUTSIDE, b] = _keep(out, float(k), acc[A_OUTSIDE, b])
+            acc[A_OUTSIDE_T, b] = _keep(out, t, acc[A_OUTSIDE_T, b])
+            acc[A_LAST_ERR, b] = _keep(on[b], err, acc[A_LAST_ERR, b])
     if rotors:
-        bound = False
-        for i in range(N_ROTORS):
-            acc[A_ROTOR] = _up(acc[A_ROTOR], v[V_ROTOR + i])
-            f = v[V_ROTOR_CMD + i]
-            bound = bound or f <= par[PAR_F_MIN] or f >= par[PAR_F_MAX]
-        if bound:
-            acc[A_AT_BOUND] += 1.0
-    f0, f1, f2 = v[V_FORCE], v[V_FORCE + 1], v[V_FORCE + 2]
-    acc[A_FORCE] = _up(acc[A_FORCE], math.sqrt(f0 * f0 + f1 * f1 + f2 * f2))
-    acc[A_ROWS] = k + 1
+        for b in range(U(0), U(nb)):
+            o = on[b]
+            peak = _up(_up(V[V_ROTOR, b], V[V_ROTOR + 1, b]), _up(V[V_ROTOR + 2, b], V[V_ROTOR + 3, b]))
+            lo, hi = par[PAR_F_MIN, b], par[PAR_F_MAX, b]
+            f0, f1, f2, f3 = V[V_ROTOR_CMD, b], V[V_ROTOR_CMD + 1, b], V[V_ROTOR_CMD + 2, b], V[V_ROTOR_CMD + 3, b]
+            bound = (f0 <= lo) | (f0 >= hi) | (f1 <= lo) | (f1 >= hi) | (f2 <= lo) | (f2 >= hi) | (f3 <= lo) | (f3 >= hi)
+            acc[A_ROTOR, b] = _keep(o, _up(acc[A_ROTOR, b], peak), acc[A_ROTOR, b])
+            acc[A_AT_BOUND, b] = _keep(o and bound, acc[A_AT_BOUND, b] + 1.0, acc[A_AT_BOUND, b])
+    for b in range(U(0), U(nb)):
+        f0, f1, f2 = V[V_FORCE, b], V[V_FORCE + 1, b], V[V_FORCE + 2, b]
+        acc[A_FORCE, b] = _keep(on[b], _up(acc[A_FORCE, b], math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)), acc[A_FORCE, b])
 
 
 @numba.njit(**BLOCK)
-def tally_rows(acc, t, V, window_row, par, kind, estimates, rotors):
-    """Fold rows V (n, N_V) at times t (n,) s into ``acc`` (N_ACC,) with :func:`tally_row`."""
+def tally_rows(acc, t, V, row, on, window_row, par, kind, estimates, rotors):
+    """Fold the rows V (n, N_V) of one lane at times t (n,) s into ``acc`` (N_ACC, 1) with
+    :func:`tally_lanes`; row (N_V, 1) scratch, on (1,) True, window_row (1,), par (N_PAR, 1).
+    The cosines V[:, V_COS:] are computed here, as the integrator's plant computes them."""
     for k in range(V.shape[0]):
-        tally_row(acc, k, t[k], V[k], window_row, par, kind, estimates, rotors)
+        for i in range(N_V):
+            row[i, 0] = V[k, i]
+        row[V_COS, 0] = np.cos(V[k, V_X + P_ROLL])
+        row[V_COS + 1, 0] = np.cos(V[k, V_X + P_PITCH])
+        tally_lanes(acc, k, t[k], row, on, window_row, par, kind, estimates, rotors)
