@@ -138,12 +138,11 @@ def fold_traces(result: SimResult, *, config: ExperimentConfig) -> RunTally:
         V[:, tl.V_ROTOR_CMD:tl.V_ROTOR_CMD + 4] = result.rotor_command
     if result.disturbance_force is not None:
         V[:, tl.V_FORCE:tl.V_FORCE + 3] = result.disturbance_force
-    acc = tl.fresh(1)
-    par = tl.lane_par(config, rotor_bounds=result.rotor_bounds)[:, None].copy()
-    tl.tally_rows(acc, np.ascontiguousarray(result.time, float), V, np.zeros((tl.N_V, 1)), np.ones(1, np.bool_),
-                  np.array([tl.window_row(config, result.time)], np.int64), par, np.int64(tl.reference_kind(config)),
-                  result.estimates is not None, rotors)
-    return tl.RunTally(sums=acc[:, 0], rows=n, estimates=result.estimates is not None, rotors=rotors)
+    T = tl.batch_tally(window_rows=[tl.window_row(config, result.time)],
+                       par=[tl.lane_par(config, rotor_bounds=result.rotor_bounds)], kind=tl.reference_kind(config))
+    T.on[0] = True
+    tl.tally_rows(T, np.ascontiguousarray(result.time, float), V, result.estimates is not None, rotors)
+    return tl.RunTally(sums=T.acc[:, 0].copy(), rows=n, estimates=result.estimates is not None, rotors=rotors)
 
 
 def _nanmax(*values: float) -> float:

@@ -133,7 +133,7 @@ def tally_step(X, R, trig, ustar, ref, ref_row, force, force_row, T: Tally, nc, 
             v[V_FORCE + k, b] = force[force_row, k, b]
     for b in range(U(0), U(nb)):
         v[V_COS, b], v[V_COS + 1, b] = trig[TRIG_COS_ROLL, b], trig[TRIG_COS_PITCH, b]
-    tally_lanes(T.acc, step, step * dt, v, T.on, T.window_row, T.par, T.kind, no > 0, rotors)
+    tally_lanes(T.acc, step, step * dt, v, T.on, T.win, T.dv, T.window_row, T.par, T.kind, no > 0, rotors)
 
 
 @numba.njit(**BLOCK)
