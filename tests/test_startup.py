@@ -88,7 +88,11 @@ def test_use_writable_cache_sets_the_environment_and_numbas_config(tmp_path, mon
     blocked = tmp_path / "a_file"
     blocked.write_text("")
     monkeypatch.setattr(numba_cache, "KERNEL_DIRS", (blocked / "sim",))
-    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    # set, then deleted: monkeypatch records the variable's state before the test, so its undo
+    # also removes what use_writable_cache sets (a bare delenv of an absent variable records
+    # nothing, and the test's cache folder leaked into every later subprocess)
+    monkeypatch.setenv("NUMBA_CACHE_DIR", "")
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     monkeypatch.setattr(numba.config, "CACHE_DIR", numba.config.CACHE_DIR)  # restored afterwards
     want = str(tmp_path / "xdg" / "poledrone" / "numba" / numba_cache.fingerprint([blocked / "sim"]))
@@ -96,6 +100,8 @@ def test_use_writable_cache_sets_the_environment_and_numbas_config(tmp_path, mon
     assert os.environ["NUMBA_CACHE_DIR"] == want
     assert numba.config.CACHE_DIR == want
     assert use_writable_cache() is None  # now set: left alone
+    monkeypatch.undo()
+    assert "NUMBA_CACHE_DIR" not in os.environ or os.environ["NUMBA_CACHE_DIR"] != want
 
 
 def test_the_installed_package_uses_its_own_pycache_here():
