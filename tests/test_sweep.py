@@ -4,6 +4,7 @@ pool and a Dask cluster.  Durations are short to keep the suite fast."""
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import os
@@ -822,6 +823,27 @@ def test_cli_sweep_says_the_points_warnings_on_stderr(tmp_path):
     r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=0.5,0.6", "--out", tmp_path / "fine",
                "--workers", "1", "--set", "simulation.duration=0.5")
     assert r.exit_code == 0 and "warning" not in r.stderr, r.output
+
+
+def test_the_plan_labels_each_point_with_the_design_id_a_worker_would_compute():
+    """The plan labels a point's design from its resolved dict (computed once per point) and ships
+    the label with the task; it is the label ``design_id`` gives the point's config alone, for
+    points with and without a design plant and an observer."""
+    from poledrone.config.loader import resolved_dict
+    from poledrone.sweep.batch import design_id, design_key
+    from poledrone.sweep.batching import make_batches
+
+    base = short({"observer": {"poles": [-1.0, -2.0, -5.0, -12.0]}}, duration=0.2)
+    plan = plan_sweep(base, grid=["plant.mass=0.45,0.5", "design_plant=null,{mass: 0.5}"])
+    labels = {plan.points.ids[k]: plan.points.design_keys[plan.points.designs[k]] for k in range(len(plan.points))}
+    # 0.45 kg designed on itself; the other three fly one design: 0.5 kg, as design plant or as the plant itself
+    assert sorted(collections.Counter(labels.values()).values()) == [1, 3]
+    for k, point in enumerate(plan.points):
+        assert labels[point.id] == design_id(point.config)
+        assert design_key(point.config) == design_key(point.config, resolved_dict(point.config))
+    tasks = [t for b in make_batches(plan.points, workers=1, batch_size=2, traces_dir=Path("."), save_traces="none")
+             for t in b.tasks]
+    assert {t.id: t.design for t in tasks} == labels
 
 
 def test_a_shared_design_is_computed_once_per_sweep(tmp_path, monkeypatch):

@@ -40,6 +40,7 @@ class Task:
     id: str
     values: tuple[tuple[str, Any], ...]
     config: dict[str, Any]
+    design: str | None = None  # the plan's design_id of the point (None: the worker computes it)
 
 
 @dataclass(frozen=True)
@@ -207,7 +208,7 @@ def run_batch(batch: Batch) -> list[Row]:
     for task in batch.tasks:
         try:
             config = validate(task.config, source=f"sweep point {task.id}")
-            key = design_id(config)
+            key = task.design or design_id(config)
             if key not in designs:
                 designs[key] = design_point(config, plants=plants)
             d = designs[key]
@@ -292,10 +293,16 @@ def _measure(task: Task, run, result, batch: Batch) -> Row:
                error=error)
 
 
-def design_key(config: ExperimentConfig) -> str:
-    """What :func:`~poledrone.control.design.design` reads: the design plant, controller and observer (JSON)."""
-    parts = (config.model_plant, config.controller, config.observer)
-    return json.dumps([None if m is None else m.model_dump(mode="json") for m in parts], sort_keys=True)
+def design_key(config: ExperimentConfig, resolved: dict[str, Any] | None = None) -> str:
+    """What :func:`~poledrone.control.design.design` reads: the design plant, controller and observer
+    (JSON); ``resolved``: :func:`~poledrone.config.loader.resolved_dict` of ``config``, if at hand
+    (the same key, from its parts)."""
+    if resolved is None:
+        parts = [None if m is None else m.model_dump(mode="json", exclude_none=True)
+                 for m in (config.model_plant, config.controller, config.observer)]
+    else:
+        parts = [resolved.get("design_plant", resolved["plant"]), resolved["controller"], resolved.get("observer")]
+    return json.dumps(parts, sort_keys=True)
 
 
 def design_point(config: ExperimentConfig, *, plants: dict):
@@ -311,6 +318,6 @@ def design_point(config: ExperimentConfig, *, plants: dict):
     return design(config, plant=plants[params])
 
 
-def design_id(config: ExperimentConfig) -> str:
+def design_id(config: ExperimentConfig, resolved: dict[str, Any] | None = None) -> str:
     """A short label of :func:`design_key` (sha256, 16 hex digits): points with equal labels fly one design."""
-    return hashlib.sha256(design_key(config).encode("utf-8")).hexdigest()[:16]
+    return hashlib.sha256(design_key(config, resolved).encode("utf-8")).hexdigest()[:16]

@@ -32,9 +32,10 @@ def _shape(value: Any) -> Any:
     return 0 if isinstance(value, (int, float)) and not isinstance(value, bool) else value
 
 
-def _structure(config: ExperimentConfig) -> str:
-    """Points with equal structure very likely share one compiled batch (workers regroup exactly)."""
-    data = resolved_dict(config)
+def _structure(config: ExperimentConfig, resolved: dict[str, Any] | None = None) -> str:
+    """Points with equal structure very likely share one compiled batch (workers regroup exactly);
+    ``resolved``: :func:`~poledrone.config.loader.resolved_dict` of ``config``, if at hand."""
+    data = resolved_dict(config) if resolved is None else resolved
     sim = config.simulation
     noise = {k: v.sample_time for k, v in config.noise.signals.items()}
     return json.dumps([_shape(data["controller"]), "observer" in data, data["reference"], sim.dt, sim.duration,
@@ -99,7 +100,8 @@ class Batches:
                 left[d] -= 1
                 if left[d] == 0:
                     shared.pop(d, None)
-            tasks = tuple(Task(id=points.ids[k], values=points.values[k], config=points.data(k)) for k in chunk)
+            tasks = tuple(Task(id=points.ids[k], values=points.values[k], config=points.data(k),
+                               design=points.design_keys[points.designs[k]]) for k in chunk)
             yield Batch(tasks=tasks, traces_dir=self.traces_dir, save_traces=self.save_traces,
                         margins=self.margins, designs=tuple(designs))
 

@@ -258,16 +258,15 @@ def expand(axes: tuple[Axis, ...], *, zip_: bool = False) -> list[tuple[tuple[st
     return [tuple(zip(keys, combo)) for combo in combos]
 
 
-def canonical(config: ExperimentConfig) -> dict[str, Any]:
-    """The resolved config that identifies an experiment: ``name`` and ``sweep`` removed."""
-    data = resolved_dict(config)
-    data.pop("name", None)
-    data.pop("sweep", None)
-    return data
+def canonical(config: ExperimentConfig, *, resolved: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The resolved config that identifies an experiment: ``name`` and ``sweep`` removed
+    (``resolved``: :func:`~poledrone.config.loader.resolved_dict` of ``config``, if at hand; not changed)."""
+    data = resolved_dict(config) if resolved is None else resolved
+    return {k: v for k, v in data.items() if k not in ("name", "sweep")}
 
 
-def config_id(config: ExperimentConfig) -> str:
+def config_id(config: ExperimentConfig, *, resolved: dict[str, Any] | None = None) -> str:
     """Stable short hash of :func:`canonical` (sha256 of its sorted JSON)."""
-    text = json.dumps(canonical(config), sort_keys=True, separators=(",", ":"))
+    text = json.dumps(canonical(config, resolved=resolved), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:ID_LENGTH]
 

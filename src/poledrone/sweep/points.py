@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Hashable, Iterator, Sequence
 
-from ..config.loader import ConfigError, Override, design_plant_last, format_value, validate
+from ..config.loader import ConfigError, Override, design_plant_last, format_value, resolved_dict, validate
 from ..config.schema import ExperimentConfig
 from .grid import Point, config_id, label
 
@@ -116,14 +116,15 @@ class PointSet(Sequence[Point]):
 
 
 def validate_points(base: dict[str, Any], combos: Sequence[tuple[tuple[str, Any], ...]], *,
-                    group: Callable[[ExperimentConfig], Hashable] = lambda config: None,
-                    design: Callable[[ExperimentConfig], Hashable] | None = None,
+                    group: Callable[[ExperimentConfig, dict], Hashable] = lambda config, resolved: None,
+                    design: Callable[[ExperimentConfig, dict], Hashable] | None = None,
                     visit: Callable[[ExperimentConfig], None] = lambda config: None) -> PointSet:
     """Apply each combination to ``base`` (a resolved config, no ``sweep``) and validate it; collect every problem.
 
-    Duplicate points (same id) keep the first occurrence.  ``group(config)`` labels each
-    distinct point (what batches it may share), ``design(config)`` the design it flies (points
-    with equal labels share one; without it, each point its own); ``visit(config)`` sees each distinct point's
+    Duplicate points (same id) keep the first occurrence.  ``group(config, resolved)`` labels each
+    distinct point (what batches it may share), ``design(config, resolved)`` the design it flies (points
+    with equal labels share one; without it, each point its own); both get the point's resolved
+    dict too (computed once per point, not to be changed).  ``visit(config)`` sees each distinct point's
     config once (e.g. to collect the table's columns); neither config is kept.
 
     Raises
@@ -150,14 +151,15 @@ def validate_points(base: dict[str, Any], combos: Sequence[tuple[tuple[str, Any]
                     line = line.removeprefix(f"--set {ov.text}: ")
                 problems.append(line if line.startswith(prefix) else f"{prefix}: {line}")
             continue
-        pid = config_id(config)
+        resolved = resolved_dict(config)
+        pid = config_id(config, resolved=resolved)
         if pid in seen:
             continue
         seen.add(pid)
         ids.append(pid)
         values.append(tuple(combo))
-        groups.append(keys.setdefault(group(config), len(keys)))
-        designs.append(design_keys.setdefault(pid if design is None else design(config), len(design_keys)))
+        groups.append(keys.setdefault(group(config, resolved), len(keys)))
+        designs.append(design_keys.setdefault(pid if design is None else design(config, resolved), len(design_keys)))
         visit(config)
     if problems:
         shown = problems[:MAX_PROBLEMS]
