@@ -846,6 +846,21 @@ def test_the_plan_labels_each_point_with_the_design_id_a_worker_would_compute():
     assert {t.id: t.design for t in tasks} == labels
 
 
+def test_batches_are_larger_when_no_traces_are_kept():
+    """About four batches per worker, capped at 32 points when traces may be written and at 64
+    when none are (no logs: more lanes share an evaluation's fixed cost)."""
+    from poledrone.sweep.batching import make_batches
+
+    plan = plan_sweep(short(duration=0.1), grid=["plant.mass=linspace(0.4, 0.6, 600)"])
+    sizes = {mode: {len(b.tasks) for b in make_batches(plan.points, workers=2, batch_size=None, traces_dir=Path("."),
+                                                        save_traces=mode)}
+             for mode in ("none", "failed", "all")}
+    assert max(sizes["none"]) == 64 and max(sizes["failed"]) == max(sizes["all"]) == 32
+    few = plan_sweep(short(duration=0.1), grid=["plant.mass=linspace(0.4, 0.6, 40)"])
+    assert {len(b.tasks) for b in make_batches(few.points, workers=2, batch_size=None, traces_dir=Path("."),
+                                               save_traces="none")} == {5}  # 40 points: 8 batches of 5
+
+
 def test_a_shared_design_is_computed_once_per_sweep(tmp_path, monkeypatch):
     """Points that fly one design (a fixed design plant, the flown mass swept) get it from the sweep:
     designed once however many batches they fill, with the rows of points that design for themselves."""

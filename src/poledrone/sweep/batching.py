@@ -19,7 +19,8 @@ from ..config.loader import resolved_dict
 from ..config.schema import ExperimentConfig
 from .batch import Batch, Task, design_point
 
-MAX_BATCH = 32  # points per batch: 32 lanes measured 10-20 % faster per run than 16, 64 slower (caches)
+MAX_BATCH = 32  # points per batch that keeps traces: 32 lanes measured 10-20 % faster per run than 16, 64 slower (caches)
+MAX_BATCH_UNTRACED = 64  # without traces (no logs to stream through the caches): 64 lanes 5-15 % faster than 32
 MAX_SHARED = 64  # designs held for later batches at a time (about 37 kB each); past it, workers design
 
 
@@ -114,7 +115,8 @@ def make_batches(points, *, workers: int, batch_size: int | None, traces_dir: Pa
     ----------
     points : a plan's :class:`~poledrone.sweep.points.PointSet` (ids, values, groups, designs, ``data(i)``)
     workers : the workers the batches are sized for (about 4 batches per worker and group, at most
-        :data:`MAX_BATCH` points each), unless ``batch_size`` is given
+        :data:`MAX_BATCH` points each, :data:`MAX_BATCH_UNTRACED` when no traces are kept), unless
+        ``batch_size`` is given
     skip : ids already done
     """
     groups: dict[int, list[int]] = {}
@@ -122,5 +124,6 @@ def make_batches(points, *, workers: int, batch_size: int | None, traces_dir: Pa
         if pid not in skip:
             groups.setdefault(group, []).append(k)
     members = list(groups.values())
-    sizes = [batch_size or max(1, min(MAX_BATCH, math.ceil(len(m) / (4 * workers)))) for m in members]
+    cap = MAX_BATCH_UNTRACED if save_traces == "none" else MAX_BATCH
+    sizes = [batch_size or max(1, min(cap, math.ceil(len(m) / (4 * workers)))) for m in members]
     return Batches(points, members, sizes, traces_dir=str(traces_dir), save_traces=save_traces, margins=margins)
