@@ -138,11 +138,11 @@ def fold_traces(result: SimResult, *, config: ExperimentConfig) -> RunTally:
         V[:, tl.V_ROTOR_CMD:tl.V_ROTOR_CMD + 4] = result.rotor_command
     if result.disturbance_force is not None:
         V[:, tl.V_FORCE:tl.V_FORCE + 3] = result.disturbance_force
-    T = tl.batch_tally(window_rows=[tl.window_row(config, result.time)],
-                       par=[tl.lane_par(config, rotor_bounds=result.rotor_bounds)], kind=tl.reference_kind(config))
-    T.on[0] = True
-    tl.tally_rows(T, np.ascontiguousarray(result.time, float), V, result.estimates is not None, rotors)
-    return tl.RunTally(sums=T.acc[:, 0].copy(), rows=n, estimates=result.estimates is not None, rotors=rotors)
+    acc = tl.fresh(1)[0]
+    tl.tally_rows(acc, np.ascontiguousarray(result.time, float), V, tl.window_row(config, result.time),
+                  tl.lane_par(config, rotor_bounds=result.rotor_bounds), np.int64(tl.reference_kind(config)),
+                  result.estimates is not None, rotors)
+    return tl.RunTally(sums=acc, rows=n, estimates=result.estimates is not None, rotors=rotors)
 
 
 def _nanmax(*values: float) -> float:

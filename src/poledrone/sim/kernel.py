@@ -24,14 +24,14 @@ import numpy as np
 
 from ..model.pole import TRIG_COS_PITCH, TRIG_COS_ROLL, impulse_jump
 from .blocks import (  # noqa: F401  (the named tuples are the kernel's argument types)
-    BLOCK, U, Actuators, Controller, Limits, Noise, Schedule, Work, evaluate, log_signals, noise_at,
+    BLOCK, Actuators, Controller, Limits, Noise, Schedule, Work, evaluate, log_signals, noise_at,
     step_filters,
 )
 from .layout import (
     ACT_IDEAL, COMPLETED, DIVERGED, IMPULSE_ROWS, N_FORCE, N_PLANT, N_ROTORS, N_U, OUT_OF_BOUNDS, P_A, P_B,
     POLE_DROPPED, PUSH_J, PUSH_STEP, PUSH_TO_POLE, R_CMD, R_DELAYED, R_F, R_F_CMD, R_NOISE, R_U, RUNNING, STAGES,
 )
-from .tally import V_COS, V_DU, V_EST, V_FORCE, V_REF, V_ROTOR, V_ROTOR_CMD, V_U, V_X, Tally, tally_lanes  # noqa: F401
+from .tally import V_COS, V_DU, V_EST, V_FORCE, V_REF, V_ROTOR, V_ROTOR_CMD, V_U, V_X, Tally, tally_row  # noqa: F401
 
 _impulse_jump = numba.njit(**BLOCK)(impulse_jump)
 
@@ -103,37 +103,33 @@ def check_and_log(X, step, lim: Limits, status, n_valid, outside, states):
 
 
 @numba.njit(**BLOCK)
-def tally_step(X, R, trig, ustar, ref, ref_row, force, force_row, T: Tally, nc, no, actuator, step, dt):
-    """Fold logged row ``step`` of the lanes that log it (T.on) into their tally: the state X of
-    the row, the signals of its first evaluation (R) and the plant's cosines of it (trig), the
-    reference row ``ref_row`` and the force held over the step."""
+def tally_lane(X, R, trig, ustar, ref, ref_row, force, force_row, T: Tally, nc, no, actuator, step, dt, b):
+    """Fold lane b's logged row ``step`` into its tally: the state X[:, b] of the row, the signals
+    of its first evaluation (R) and the plant's cosines of it (trig), the reference row ``ref_row``
+    and the force held over the step.
+
+    Lane by lane, in a function of its own: the compiler keeps it scalar (a SIMD fold over the
+    lanes measured 0.2 ms a run faster and doubled the first compilation, 10-12 s to 20-26 s).
+    """
     v = T.row
-    nb = X.shape[1]
     for i in range(N_PLANT):
-        for b in range(U(0), U(nb)):
-            v[V_X + i, b] = X[i, b]
+        v[V_X + i] = X[i, b]
     for j in range(no):
-        for b in range(U(0), U(nb)):
-            v[V_EST + j, b] = X[N_PLANT + nc + j, b]
+        v[V_EST + j] = X[N_PLANT + nc + j, b]
     for r in range(N_U):
-        for b in range(U(0), U(nb)):
-            v[V_U + r, b] = R[R_U + r, b]
-            v[V_DU + r, b] = R[R_U + r, b] - ustar[r, b]  # as the signal log computes du
+        v[V_U + r] = R[R_U + r, b]
+        v[V_DU + r] = R[R_U + r, b] - ustar[r, b]  # as the signal log computes du
     for k in range(3):
-        for b in range(U(0), U(nb)):
-            v[V_REF + k, b] = ref[ref_row, k]
+        v[V_REF + k] = ref[ref_row, k]
     rotors = actuator != ACT_IDEAL
     if rotors:
         for i in range(N_ROTORS):
-            for b in range(U(0), U(nb)):
-                v[V_ROTOR + i, b] = R[R_F + i, b]
-                v[V_ROTOR_CMD + i, b] = R[R_F_CMD + i, b]
+            v[V_ROTOR + i] = R[R_F + i, b]
+            v[V_ROTOR_CMD + i] = R[R_F_CMD + i, b]
     for k in range(N_FORCE):
-        for b in range(U(0), U(nb)):
-            v[V_FORCE + k, b] = force[force_row, k, b]
-    for b in range(U(0), U(nb)):
-        v[V_COS, b], v[V_COS + 1, b] = trig[TRIG_COS_ROLL, b], trig[TRIG_COS_PITCH, b]
-    tally_lanes(T.acc, step, step * dt, v, T.on, T.win, T.dv, T.window_row, T.par, T.kind, no > 0, rotors)
+        v[V_FORCE + k] = force[force_row, k, b]
+    v[V_COS], v[V_COS + 1] = trig[TRIG_COS_ROLL, b], trig[TRIG_COS_PITCH, b]
+    tally_row(T.acc[b], step, step * dt, v, T.window_row[b], T.par[b], T.kind, no > 0, rotors)
 
 
 @numba.njit(**BLOCK)
@@ -203,13 +199,13 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, force, pushes, N: Nois
                 if s == 0 and sub == 0:  # the signals of row `step`: of every running lane, and the last
                     for b in range(nb):  # row of a lane that ended here (it is still at that row's state)
                         ended = status[b] != RUNNING and status[b] != DIVERGED and n_valid[b] == step + 1
-                        T.on[b] = status[b] == RUNNING or ended
-                        if T.on[b] and signals is not None:
-                            log_signals(R, src, C.ustar, force, frow, sz.actuator, signals, step, b)
+                        if status[b] == RUNNING or ended:
+                            if signals is not None:
+                                log_signals(R, src, C.ustar, force, frow, sz.actuator, signals, step, b)
+                            tally_lane(X, R, trig, C.ustar, ref, 2 * g, force, frow, T, nc, no, sz.actuator, step, dt, b)
                         if ended:
                             for i in range(nt):
                                 slope[i, b] = K[i, b]
-                    tally_step(X, R, trig, C.ustar, ref, 2 * g, force, frow, T, nc, no, sz.actuator, step, dt)
                     if final:
                         break
                 weight = 1.0 if s == 0 or s == 3 else 2.0

@@ -156,7 +156,7 @@ def simulate_prepared(runs: list[PreparedRun], *, substeps: int | None = None, t
     return [
         build_result(r.config, r.design, r.loop, states[b, : n_valid[b]] if traces else None,
                      signals[b, : n_valid[b]] if traces else None, rows=int(n_valid[b]), code=int(status[b]),
-                     outside=int(outside[b]), sums=T.acc[:, b].copy(), lam=r.fastest_mode, nsub=nsub, h=h, wall=wall,
+                     outside=int(outside[b]), sums=T.acc[b].copy(), lam=r.fastest_mode, nsub=nsub, h=h, wall=wall,
                      unstable_step=nsub < r.substeps, grid=grid)
         for b, r in enumerate(runs)
     ]
