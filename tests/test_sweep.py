@@ -679,6 +679,30 @@ def test_save_traces_none_failed_all(tmp_path):
         sweep(base, tmp_path / "bad", grid=grid, save_traces="some")
 
 
+def test_failed_points_are_flown_again_for_their_traces_and_match_a_run(tmp_path):
+    """With save_traces=failed a batch flies without traces and flies its failed points again with
+    them: each failed point's file holds the trace of ``poledrone run`` of that point bit for bit,
+    and its row the metrics of that run (batched with points that completed)."""
+    from poledrone.model.names import STATE_NAMES
+    from poledrone.results.runfile import read_traces
+
+    base = short(duration=0.5)
+    grid = ["simulation.initial_state.a=0.0,0.85,0.86,0.02"]  # 0.85 and 0.86 m: the pole drops within 0.1 s
+    sweep(base, tmp_path / "s", grid=grid, save_traces="failed", batch_size=4)
+    rows = table(tmp_path / "s")
+    failed = {k for k, r in rows.items() if r["status"] != "completed"}
+    assert len(failed) == 2 and {p.stem for p in (tmp_path / "s").glob("*.h5")} == failed
+    for p in plan_sweep(base, grid=grid).points:
+        if p.id not in failed:
+            continue
+        alone = run_experiment(p.config, write=False).result
+        time, signals, _ = read_traces(tmp_path / "s" / f"{p.id}.h5")
+        assert (time == alone.time).all() and 1 < time.size < 100  # dropped early
+        for i, name in enumerate(STATE_NAMES):
+            assert (signals[name] == alone.states[:, i]).all(), name
+    _check_rows_match_single_runs(plan_sweep(base, grid=grid), rows)
+
+
 def test_cli_lines_per_point_summary_and_saved_spec(tmp_path):
     out = tmp_path / "s"
     r = invoke("sweep", CONFIGS / "circle.yaml", "--grid", "plant.mass=0.5,0.55,0.6", "--out", out,

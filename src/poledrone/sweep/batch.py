@@ -249,11 +249,22 @@ def _with(row: Row, cells: tuple) -> Row:
 
 
 def _simulate_group(members: list, batch: Batch, rows: dict[str, Row]) -> None:
-    """Integrate one group in one call and measure each member; failures become rows."""
+    """Integrate one group in one call and measure each member; failures become rows.
+
+    Only ``save_traces="all"`` integrates with traces.  With ``"failed"`` the group integrates
+    without them and the members that did not complete are integrated again with traces, for
+    their files: a lane's arithmetic does not depend on the lanes beside it, so the second
+    integration is the first one bit for bit, and a sweep whose points complete pays for no logs.
+    """
     from ..sim.simulate import SimulationError, simulate_prepared
 
     try:
-        results = simulate_prepared([run for _, run in members], traces=batch.save_traces != "none")
+        runs = [run for _, run in members]
+        results = simulate_prepared(runs, traces=batch.save_traces == "all")
+        if batch.save_traces == "failed":
+            again = [i for i, result in enumerate(results) if result.status != "completed"]
+            for i, result in zip(again, simulate_prepared([runs[i] for i in again], traces=True) if again else ()):
+                results[i] = result
     except SimulationError as exc:  # a loop too stiff to integrate; same substeps: the whole group
         for task, _ in members:
             rows[task.id] = Row(id=task.id, values=task.values, status=SIMULATION_FAILED,
