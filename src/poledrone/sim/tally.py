@@ -152,6 +152,14 @@ def _down(m, v):
 
 
 @numba.njit(**BLOCK)
+def _hypot(u, v):
+    """sqrt(u^2 + v^2) without overflow or underflow, as numpy's hypot: the square root of the sum
+    where the sum lies in (1e-290, 1e300), libm's hypot (18 ns a call against 2 ns) elsewhere."""
+    s = u * u + v * v
+    return math.sqrt(s) if 1e-290 < s < 1e300 else math.hypot(u, v)
+
+
+@numba.njit(**BLOCK)
 def _unit(u, v, norm):
     """(u, v) / norm, and (1, v) where norm is 0 (the direction angle 0; v is then 0)."""
     if norm == 0.0:
@@ -196,8 +204,8 @@ def tally_row(acc, k, t, v, window_row, par, kind, estimates, rotors):
             # A zero vector has the direction (1, 0) (angle 0), as atan2 gives for +0.
             dx, dy = x - par[PAR_CX], y - par[PAR_CY]
             rx, ry = v[V_REF] - par[PAR_CX], v[V_REF + 1] - par[PAR_CY]
-            radius = math.sqrt(dx * dx + dy * dy)
-            cr, sr = _unit(ry, rx, math.sqrt(rx * rx + ry * ry))
+            radius = _hypot(dx, dy)  # a diverging run's 1e160 m is no inf radius, nor 1e-170 m a zero one
+            cr, sr = _unit(ry, rx, _hypot(rx, ry))
             cd, sd = _unit(dy, dx, radius)
             acc[A_W_RADIUS] += radius
             acc[A_W_COS] += cr * cd + sr * sd
