@@ -6,6 +6,8 @@ equal those of the run alone with traces, bit for bit."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 from numpy.testing import assert_array_equal
 
@@ -13,6 +15,7 @@ from conftest import CONFIGS, short
 from poledrone.config.loader import load_config
 from poledrone.control.design import design
 from poledrone.results.metrics import compute_metrics
+from poledrone.results.runfile import write_run
 from poledrone.sim.simulate import prepare, simulate_prepared
 
 PUSHES = ("disturbances.pushes=[{time: 0.3, target: drone, impulse: [0.1, 0.0, 0.0]}, "
@@ -63,3 +66,17 @@ def test_a_batch_without_traces_folds_the_rows_of_each_run_alone(name):
         assert_array_equal(b.tally.sums, a.tally.sums)
         # repr: every float exactly, and NaN equal to NaN
         assert repr(compute_metrics(b, config=config)) == repr(compute_metrics(a, config=config))
+
+
+def test_a_result_without_traces_is_measured_but_not_written(tmp_path):
+    """Only a sweep that keeps no traces integrates without them, and it writes no run file; a
+    library caller who asks for one gets a clear error, not a NoneType traceback, and no file."""
+    config = short(duration=0.2)
+    d = design(config)
+    bare, = simulate_prepared([prepare(config, d)], traces=False)
+    metrics = compute_metrics(bare, config=config)
+    with pytest.raises(ValueError, match="without traces"):
+        write_run(tmp_path / "run.h5", config=config, design=d, result=bare, metrics=metrics)
+    assert not list(tmp_path.iterdir())
+    with pytest.raises(ValueError, match="neither a tally nor traces"):
+        compute_metrics(dataclasses.replace(bare, tally=None), config=config)

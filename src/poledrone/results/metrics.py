@@ -114,7 +114,13 @@ def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
 
     A run that diverged logs huge values before the non-finite step; squaring them overflows to
     inf, which is the right metric (an infinite control energy), not a warning for the user.
+
+    Raises
+    ------
+    ValueError : ``result`` has neither a tally nor traces
     """
+    if result.tally is None and not result.has_traces:
+        raise ValueError("the result has neither a tally nor traces: no metrics to compute")
     tally = result.tally if result.tally is not None else fold_traces(result, config=config)
     with np.errstate(over="ignore", invalid="ignore"):
         return _finish(tally, result=result, config=config)

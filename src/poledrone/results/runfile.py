@@ -190,8 +190,11 @@ def write_run(path: str | Path, *, config: ExperimentConfig, design: Design, res
     Raises
     ------
     IsADirectoryError : ``path`` is a folder
+    ValueError : ``result`` kept no traces (integrated without logs: nothing to write)
     KeyboardInterrupt : Ctrl-C or SIGTERM came while writing (no file written, no temporary left)
     """
+    if not result.has_traces:
+        raise ValueError("the run was integrated without traces (a sweep with save_traces: none): no run file to write")
     path = Path(path)
     if path.is_dir():
         raise IsADirectoryError(errno.EISDIR, "is a folder: give the run file's path (e.g. DIR/NAME.h5)", str(path))
