@@ -1,8 +1,9 @@
 """The integrator without logs folds every row the integrator with logs folds: batches whose lanes
-stop at different rows and for different reasons (pole dropped, out of bounds, diverged, completed),
-with pushes (the impulse code), gusts (a force that changes every step), rotors, a sampled and
-delayed controller, an observer, RK4 substeps; each lane's tally, status, end time and message
-equal those of the run alone with traces, bit for bit."""
+stop at different rows and for different reasons (pole dropped, out of bounds, diverged,
+completed) or measure from different instants, with pushes (the impulse code), gusts (a force
+that changes every step), rotors, a sampled and delayed controller, an observer, RK4 substeps;
+each lane's tally, status, end time and message equal those of the run alone with traces, bit
+for bit."""
 
 from __future__ import annotations
 
@@ -28,8 +29,8 @@ LANES = {"pole limit": ["simulation.pole_limit_deg=3"], "z bound": ["simulation.
 BATCHES = {  # name -> (configs of the lanes, the statuses they end with)
     "pushes and gusts": ([load_config(CONFIGS / "circle.yaml", overrides=["simulation.duration=1.0", PUSHES, GUSTS,
                                                                           "noise.seed=3", *extra])
-                          for extra in ([], *LANES.values())],
-                         ["completed", "pole_dropped", "out_of_bounds", "completed"]),
+                          for extra in ([], *LANES.values(), ["simulation.metrics_from=0.2"])],
+                         ["completed", "pole_dropped", "out_of_bounds", "completed", "completed"]),
     "rotors, sample time, delay, wind, pushes": (
         [load_config(CONFIGS / "reality" / "circle_reality.yaml", overrides=["simulation.duration=1.0", PUSHES, *extra])
          for extra in ([], *LANES.values())], ["completed", "completed", "out_of_bounds", "completed"]),
