@@ -157,6 +157,7 @@ def _nanmax(*values: float) -> float:
 
 
 def _finish(tally: RunTally, *, result: SimResult, config: ExperimentConfig) -> Metrics:
+    """The metrics of a tally; ``result`` gives the status, end time and whether it was disturbed."""
     from ..sim import tally as tl
 
     a = tally.sums.tolist()  # Python floats: every metric a float, not a numpy scalar

@@ -104,9 +104,12 @@ def check_and_log(X, step, lim: Limits, status, n_valid, outside, states):
 
 @numba.njit(**BLOCK)
 def tally_lane(X, R, trig, ustar, ref, ref_row, force, force_row, T: Tally, nc, no, actuator, step, dt, b):
-    """Fold lane b's logged row ``step`` into its tally: the state X[:, b] of the row, the signals
-    of its first evaluation (R) and the plant's cosines of it (trig), the reference row ``ref_row``
-    and the force held over the step.
+    """Fold lane b's logged row ``step`` (at ``step * dt`` s) into its tally T.acc[b]: the state
+    X[:, b] of the row (n_tot, nb), the signals of its first evaluation (R, rows ``layout.R_*``)
+    and the plant's cosines of it (trig (N_TRIG, nb)), ustar (4, nb) the hover feed-forward (N,
+    N m), the reference row ``ref_row`` of ref (rows, 3) m, and the force held over the step,
+    row ``force_row`` of force (rows, 3, nb) N; nc, no: controller and observer state counts;
+    actuator: layout.ACT_*.
 
     Lane by lane, in a function of its own: the compiler keeps it scalar (a SIMD fold over the
     lanes measured 0.2 ms a run faster and doubled the first compilation, 10-12 s to 20-26 s).

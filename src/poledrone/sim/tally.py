@@ -108,7 +108,7 @@ def window_row(config: ExperimentConfig, time: np.ndarray) -> int:
 
 def lane_par(config: ExperimentConfig, *, rotor_bounds: tuple[float, float] | None) -> np.ndarray:
     """A lane's parameters (N_PAR,): pole length (m), circle centre and radius or set-point (m),
-    rotor thrust bounds (N; unused, zero, without rotors)."""
+    rotor thrust bounds (N; zero when ``rotor_bounds`` is None; read only for a run with rotors)."""
     par = np.zeros(N_PAR)
     par[PAR_POLE_LENGTH] = config.plant.pole_length
     ref = config.reference
