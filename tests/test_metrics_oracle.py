@@ -107,6 +107,15 @@ def test_window_edges(kind, window):
     assert math.isnan(m["rms_position_error_m"]) == (window > 0.06)
 
 
+@pytest.mark.parametrize("kind", KINDS)
+def test_uneven_instants(kind):
+    """A result built by hand may log at uneven instants: the energy's trapezoids and the window
+    follow its own times."""
+    def edit(arrays):
+        arrays["time"] = np.cumsum(np.random.default_rng(8).uniform(0.0, 2 * DT, arrays["time"].size))
+    _check(_result(1001, seed=8, edit=edit, **FULL), _config(kind))
+
+
 def _nan_at(name: str, column: int, row: int):
     def edit(arrays):
         arrays[name] = arrays[name].copy()
