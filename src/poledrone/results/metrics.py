@@ -114,7 +114,13 @@ def compute_metrics(result: SimResult, *, config: ExperimentConfig) -> Metrics:
 
     A run that diverged logs huge values before the non-finite step; squaring them overflows to
     inf, which is the right metric (an infinite control energy), not a warning for the user.
+
+    Raises
+    ------
+    ValueError : ``result`` has neither a tally nor traces
     """
+    if result.tally is None and not result.has_traces:
+        raise ValueError("the result has neither a tally nor traces: no metrics to compute")
     tally = result.tally if result.tally is not None else fold_traces(result, config=config)
     with np.errstate(over="ignore", invalid="ignore"):
         return _finish(tally, result=result, config=config)
@@ -151,6 +157,7 @@ def _nanmax(*values: float) -> float:
 
 
 def _finish(tally: RunTally, *, result: SimResult, config: ExperimentConfig) -> Metrics:
+    """The metrics of a tally; ``result`` gives the status, end time and whether it was disturbed."""
     from ..sim import tally as tl
 
     a = tally.sums.tolist()  # Python floats: every metric a float, not a numpy scalar

@@ -108,7 +108,7 @@ def window_row(config: ExperimentConfig, time: np.ndarray) -> int:
 
 def lane_par(config: ExperimentConfig, *, rotor_bounds: tuple[float, float] | None) -> np.ndarray:
     """A lane's parameters (N_PAR,): pole length (m), circle centre and radius or set-point (m),
-    rotor thrust bounds (N; unused, zero, without rotors)."""
+    rotor thrust bounds (N; zero when ``rotor_bounds`` is None; read only for a run with rotors)."""
     par = np.zeros(N_PAR)
     par[PAR_POLE_LENGTH] = config.plant.pole_length
     ref = config.reference
@@ -149,6 +149,14 @@ def _up(m, v):
 def _down(m, v):
     """min(m, v), NaN once either is NaN."""
     return v if (v < m or v != v) and m == m else m
+
+
+@numba.njit(**BLOCK)
+def _hypot(u, v):
+    """sqrt(u^2 + v^2) without overflow or underflow, as numpy's hypot: the square root of the sum
+    where the sum lies in (1e-290, 1e300), libm's hypot (18 ns a call against 2 ns) elsewhere."""
+    s = u * u + v * v
+    return math.sqrt(s) if 1e-290 < s < 1e300 else math.hypot(u, v)
 
 
 @numba.njit(**BLOCK)
@@ -196,8 +204,8 @@ def tally_row(acc, k, t, v, window_row, par, kind, estimates, rotors):
             # A zero vector has the direction (1, 0) (angle 0), as atan2 gives for +0.
             dx, dy = x - par[PAR_CX], y - par[PAR_CY]
             rx, ry = v[V_REF] - par[PAR_CX], v[V_REF + 1] - par[PAR_CY]
-            radius = math.sqrt(dx * dx + dy * dy)
-            cr, sr = _unit(ry, rx, math.sqrt(rx * rx + ry * ry))
+            radius = _hypot(dx, dy)  # a diverging run's 1e160 m is no inf radius, nor 1e-170 m a zero one
+            cr, sr = _unit(ry, rx, _hypot(rx, ry))
             cd, sd = _unit(dy, dx, radius)
             acc[A_W_RADIUS] += radius
             acc[A_W_COS] += cr * cd + sr * sd
