@@ -87,6 +87,14 @@ def test_bad_random_forms_are_config_errors(text, message):
 
 
 def test_wilson_interval_known_values():
+    from scipy.special import ndtri
+
+    # the quantile from the standard library is scipy's to rounding; an interval to 1e-15
+    z = float(ndtri(0.975))
+    p, n = 0.8, 10
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    assert_allclose(wilson_interval(8, 10), (centre - half, centre + half), rtol=1e-15)
     assert_allclose(wilson_interval(8, 10), (0.4902, 0.9433), atol=1e-4)
     assert_allclose(wilson_interval(0, 20), (0.0, 0.1611), atol=1e-4)
     assert_allclose(wilson_interval(20, 20), (0.8389, 1.0), atol=1e-4)

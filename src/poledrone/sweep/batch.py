@@ -312,8 +312,13 @@ def design_key(config: ExperimentConfig, resolved: dict[str, Any] | None = None)
         parts = [None if m is None else m.model_dump(mode="json", exclude_none=True)
                  for m in (config.model_plant, config.controller, config.observer)]
     else:
-        parts = [resolved.get("design_plant", resolved["plant"]), resolved["controller"], resolved.get("observer")]
+        parts = design_parts(config, resolved)
     return json.dumps(parts, sort_keys=True)
+
+
+def design_parts(config: ExperimentConfig, resolved: dict[str, Any]) -> list:
+    """The parts of a resolved config :func:`design_key` reads (comparable with ==)."""
+    return [resolved.get("design_plant", resolved["plant"]), resolved["controller"], resolved.get("observer")]
 
 
 def design_point(config: ExperimentConfig, *, plants: dict):

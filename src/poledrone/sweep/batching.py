@@ -33,14 +33,32 @@ def _shape(value: Any) -> Any:
     return 0 if isinstance(value, (int, float)) and not isinstance(value, bool) else value
 
 
+def _structure_parts(config: ExperimentConfig, resolved: dict[str, Any]) -> list:
+    """What :func:`_structure` reads of a point (comparable with ==)."""
+    sim = config.simulation
+    noise = {k: v.sample_time for k, v in config.noise.signals.items()}
+    return [resolved["controller"], "observer" in resolved, resolved["reference"], sim.dt, sim.duration, noise]
+
+
 def _structure(config: ExperimentConfig, resolved: dict[str, Any] | None = None) -> str:
     """Points with equal structure very likely share one compiled batch (workers regroup exactly);
     ``resolved``: :func:`~poledrone.config.loader.resolved_dict` of ``config``, if at hand."""
-    data = resolved_dict(config) if resolved is None else resolved
-    sim = config.simulation
-    noise = {k: v.sample_time for k, v in config.noise.signals.items()}
-    return json.dumps([_shape(data["controller"]), "observer" in data, data["reference"], sim.dt, sim.duration,
-                       noise], sort_keys=True)
+    controller, *rest = _structure_parts(config, resolved_dict(config) if resolved is None else resolved)
+    return json.dumps([_shape(controller), *rest], sort_keys=True)
+
+
+def same_as_last(label, parts):
+    """``label(config, resolved)``, reused while ``parts(config, resolved)`` equals the last point's:
+    consecutive points of a sweep mostly share their structure and design (one plan's memory)."""
+    last: list = [None, None]
+
+    def labelled(config: ExperimentConfig, resolved: dict[str, Any]):
+        key = parts(config, resolved)
+        if last[1] is None or key != last[0]:
+            last[0], last[1] = key, label(config, resolved)
+        return last[1]
+
+    return labelled
 
 
 def _design_once(config: ExperimentConfig, *, plants: dict):

@@ -16,8 +16,8 @@ from ..config.schema import ExperimentConfig
 from ..config.simulation import SweepConfig
 from ..control.margins import SWEEP_MARGINS
 from ..results.table import applicable_metrics, columns
-from .batch import design_id
-from .batching import _structure
+from .batch import design_id, design_parts
+from .batching import _structure, _structure_parts, same_as_last
 from .grid import Axis, config_id, expand, make_axes
 from .points import PointSet, validate_points
 
@@ -103,8 +103,8 @@ def plan_sweep(config: ExperimentConfig, *, grid: Sequence[str] = (), zip_: bool
         for line in run_warnings(point):
             warned[line] = warned.get(line, 0) + 1
 
-    points = validate_points(data, expand(axes, zip_=zip_ or section.zip), group=_structure, design=design_id,
-                             visit=visit)
+    points = validate_points(data, expand(axes, zip_=zip_ or section.zip), group=same_as_last(_structure, _structure_parts),
+                             design=same_as_last(design_id, design_parts), visit=visit)
     header = columns([a.key for a in axes], kinds.values(), extra=SWEEP_MARGINS if margins else ())
     return SweepPlan(name=config.name, base=base, base_id=config_id(base), axes=axes,
                      zip=zip_ or section.zip, seed=seed, points=points, header=header, warnings=tuple(warned.items()))

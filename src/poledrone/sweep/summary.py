@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import math
+import statistics
 from array import array
 from dataclasses import dataclass
 from pathlib import Path
@@ -81,9 +82,9 @@ def wilson_interval(successes: int, n: int, *, confidence: float = CONFIDENCE) -
     """
     if n == 0:
         return math.nan, math.nan
-    from scipy.special import ndtri
-
-    z = float(ndtri(0.5 + confidence / 2))
+    # the normal quantile from the standard library (Wichura's AS 241, to about 1e-16): importing
+    # scipy.special for it cost a Monte Carlo sweep 40-54 ms after its last point
+    z = statistics.NormalDist().inv_cdf(0.5 + confidence / 2)
     p = successes / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
