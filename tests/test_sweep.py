@@ -870,6 +870,20 @@ def test_the_plan_labels_each_point_with_the_design_id_a_worker_would_compute():
     assert {t.id: t.design for t in tasks} == labels
 
 
+def test_a_label_is_reused_only_while_its_parts_equal_the_last_points():
+    from poledrone.sweep.batching import same_as_last
+
+    calls = []
+    label = same_as_last(lambda config, resolved: calls.append(resolved["k"]) or f"L{resolved['k']}",
+                         lambda config, resolved: [resolved["k"]])
+    got = [label(None, {"k": k}) for k in (1, 1, 2, 2, 1, 3)]
+    assert got == ["L1", "L1", "L2", "L2", "L1", "L3"] and calls == [1, 2, 1, 3]
+    # and in a plan: structure groups split exactly where a point's structure changes
+    plan = plan_sweep(short(duration=0.1), grid=["controller.sample_time=null,0.01", "plant.mass=0.4,0.5"])
+    structure = [plan.points.groups[k] for k in range(len(plan.points))]
+    assert structure == [0, 0, 1, 1]
+
+
 def test_batches_are_larger_when_no_traces_are_kept():
     """About four batches per worker, capped at 32 points when traces may be written and at 64
     when none are (no logs: more lanes share an evaluation's fixed cost)."""
