@@ -142,13 +142,13 @@ def fresh(nb: int) -> np.ndarray:
 @numba.njit(**BLOCK)
 def _up(m, v):
     """max(m, v), NaN once either is NaN (numpy's rule)."""
-    return v if (v > m or v != v) and m == m else m
+    return m if m != m or v <= m else v  # v <= m is False for a NaN v
 
 
 @numba.njit(**BLOCK)
 def _down(m, v):
     """min(m, v), NaN once either is NaN."""
-    return v if (v < m or v != v) and m == m else m
+    return m if m != m or v >= m else v
 
 
 @numba.njit(**BLOCK)
