@@ -884,6 +884,39 @@ def test_a_label_is_reused_only_while_its_parts_equal_the_last_points():
     assert structure == [0, 0, 1, 1]
 
 
+def test_a_sweep_without_traces_compiles_only_the_integrator_without_logs():
+    """A process that runs batches keeping no traces loads (or compiles) one integrator: its
+    stability pre-check goes through the same one; a failed point (save_traces=failed) then
+    brings in the integrator with logs, for its file."""
+    code = """
+import json
+from poledrone.sim import kernel
+from poledrone.sweep.batch import Batch, Task, run_batch, warm
+from poledrone.sweep.plan import plan_sweep
+from poledrone.config.loader import config_from_dict
+warm(save_traces="none")
+seen = [len(kernel.integrate.signatures)]
+plan = plan_sweep(config_from_dict({"simulation": {"duration": 0.2}}),
+                  grid=["simulation.initial_state.a=0.0,0.85"])
+tasks = tuple(Task(id=p.id, values=p.values, config=plan.points.data(k)) for k, p in enumerate(plan.points))
+for mode, keep in (("none", tasks), ("failed", tasks[:1]), ("failed", tasks)):
+    rows = run_batch(Batch(tasks=keep, traces_dir="TRACES", save_traces=mode))
+    seen.append(len(kernel.integrate.signatures))
+print(json.dumps([seen, sorted(r.status for r in rows)]))
+"""
+    import json
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = subprocess.run([sys.executable, "-c", code.replace("TRACES", tmp)], capture_output=True, text=True,
+                             timeout=300, env={**os.environ, "MPLBACKEND": "Agg"})
+    assert out.returncode == 0, out.stderr
+    seen, statuses = json.loads(out.stdout.strip().splitlines()[-1])
+    assert statuses == ["completed", "pole_dropped"]
+    # one integrator until a point fails and its file needs the logs
+    assert seen == [1, 1, 1, 2]
+
+
 def test_batches_are_larger_when_no_traces_are_kept():
     """About four batches per worker, capped at 32 points when traces may be written and at 64
     when none are (no logs: more lanes share an evaluation's fixed cost)."""

@@ -278,8 +278,11 @@ def slopes(m: LoopMatrices, X: np.ndarray, *, noise16: np.ndarray, force: np.nda
                    force=np.repeat(np.asarray(force, float)[:, None], k, axis=1))
 
 
-def _slopes(m: LoopMatrices, a: dict, X: np.ndarray, *, noise16: np.ndarray, force: np.ndarray) -> np.ndarray:
-    """:func:`slopes` for lanes ``a`` (k of them, loops of ``m``'s structure): force (3, k) N per lane."""
+def _slopes(m: LoopMatrices, a: dict, X: np.ndarray, *, noise16: np.ndarray, force: np.ndarray,
+            traces: bool = True) -> np.ndarray:
+    """:func:`slopes` for lanes ``a`` (k of them, loops of ``m``'s structure): force (3, k) N per lane;
+    ``traces``: through the integrator that logs (a run's) or the one that does not (a sweep's that
+    keeps no traces), so a process compiles only the one it flies (the slopes are the same)."""
     n, k = X.shape
     a = dict(a, X=np.array(X, dtype=float, order="C"),  # integrated in place (zero steps: unchanged)
              force=np.ascontiguousarray(np.asarray(force, float)[None, :, :]),
@@ -289,25 +292,28 @@ def _slopes(m: LoopMatrices, a: dict, X: np.ndarray, *, noise16: np.ndarray, for
     out = np.empty((n, k))
     kernel.integrate(ref=np.zeros((1, 3)), dt=1.0, sz=sz, w=work(sz=sz, n_tot=n, nb=k),
                      T=batch_tally(window_rows=[0] * k, par=[np.zeros(N_PAR)] * k, kind=KIND_OTHER),
-                     states=np.empty((k, 1, n)), signals=np.zeros((k, 1, N_SIG)), status=np.zeros(k, np.int64),
+                     states=np.empty((k, 1, n)) if traces else None, signals=np.zeros((k, 1, N_SIG)) if traces else None,
+                     status=np.zeros(k, np.int64),
                      n_valid=np.zeros(k, np.int64), outside=np.zeros(k, np.int64), slope=out, **a)
     return out
 
 
-def fastest_mode(m: LoopMatrices) -> float:
+def fastest_mode(m: LoopMatrices, *, traces: bool = True) -> float:
     """|lambda|max of the loop RK4 integrates (as :func:`closed_loop_derivative` defines it), linearized
-    by central differences at the initial state, reference and noise zero.
+    by central differences at the initial state, reference and noise zero (``traces``: see :func:`fastest_modes`).
 
     Returns inf when the linearization is not finite (the caller refuses such a loop).
     """
-    return fastest_modes([m])[0]
+    return fastest_modes([m], traces=traces)[0]
 
 
-def fastest_modes(mats: list[LoopMatrices]) -> list[float]:
+def fastest_modes(mats: list[LoopMatrices], *, traces: bool = True) -> list[float]:
     """:func:`fastest_mode` (rad/s, inf when not finite) of each of one or more loops, all linearized
     in one integration of zero steps (2 n_tot lanes per loop) and their eigenvalues in one stacked
     call; the loops share their structure (:func:`lanes` takes them as one batch).  Each value is
-    the one the loop alone gives, bit for bit (a lane's arithmetic does not depend on the others')."""
+    the one the loop alone gives, bit for bit (a lane's arithmetic does not depend on the others').
+    ``traces=False`` linearizes through the integrator without logs (the same values; a sweep that
+    keeps no traces then compiles only that integrator)."""
     n = mats[0].x0.size
     k = 2 * n
     X = np.empty((n, k * len(mats)))
@@ -322,7 +328,7 @@ def fastest_modes(mats: list[LoopMatrices]) -> list[float]:
         steps.append(dx)
     force = np.repeat(np.stack([m.force[0] for m in mats], axis=1), k, axis=1)
     f = _slopes(mats[0], _repeated(mats[0].one_lane if len(mats) == 1 else lanes(mats), k), X,
-                noise16=np.zeros(N_STATES), force=force)
+                noise16=np.zeros(N_STATES), force=force, traces=traces)
     J = np.stack([(f[:, j * k:j * k + n] - f[:, j * k + n:(j + 1) * k]) / (2 * dx) for j, dx in enumerate(steps)])
     lam_max = np.full(len(mats), np.inf)
     finite = np.flatnonzero(np.all(np.isfinite(J), axis=(1, 2)))

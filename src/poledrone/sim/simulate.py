@@ -83,10 +83,12 @@ def _prepared(config: ExperimentConfig, design: Design, loop: LoopMatrices, lam:
                        substeps=substeps_for(lam, config.simulation.dt))
 
 
-def prepare_many(items: list[tuple[ExperimentConfig, Design]]) -> list[PreparedRun | Exception]:
+def prepare_many(items: list[tuple[ExperimentConfig, Design]], *, traces: bool = True) -> list[PreparedRun | Exception]:
     """:func:`prepare` of each (config, design), the stability pre-checks of the loops that share a
     structure linearized in one integration (:func:`~poledrone.sim.loop.fastest_modes`: the same
-    values); a pair that fails gives, in its place, the exception :func:`prepare` would raise."""
+    values); a pair that fails gives, in its place, the exception :func:`prepare` would raise.
+    ``traces``: whether the runs will be integrated with traces (the pre-check then uses the same
+    compiled integrator: see :func:`~poledrone.sim.loop.fastest_modes`)."""
     out: list[PreparedRun | Exception | None] = [None] * len(items)
     loops: dict[int, LoopMatrices] = {}
     groups: dict[tuple, list[int]] = {}
@@ -99,13 +101,13 @@ def prepare_many(items: list[tuple[ExperimentConfig, Design]]) -> list[PreparedR
         groups.setdefault(_group_key(config, loops[i]), []).append(i)
     for members in groups.values():
         try:
-            lams: list[float | None] = list(fastest_modes([loops[i] for i in members]))
+            lams: list[float | None] = list(fastest_modes([loops[i] for i in members], traces=traces))
         except Exception:  # a loop the batched pre-check cannot take: each alone, so that only it fails
             lams = [None] * len(members)
         for i, lam in zip(members, lams):
             config, design = items[i]
             try:
-                out[i] = _prepared(config, design, loops[i], fastest_mode(loops[i]) if lam is None else lam)
+                out[i] = _prepared(config, design, loops[i], fastest_mode(loops[i], traces=traces) if lam is None else lam)
             except Exception as exc:
                 out[i] = exc
     return out

@@ -54,15 +54,18 @@ class Batch:
     designs: tuple[tuple[str, Any], ...] = ()  # (design_id, Design) shared with other batches (sweep.batching)
 
 
-def warm() -> None:
+def warm(*, save_traces: str | None = None) -> None:
     """Compile (or load from numba's disk cache) the simulation kernels in this process: the
-    integrator with traces and without (a sweep that keeps none)."""
+    integrator a sweep's points first fly, with traces for ``save_traces="all"``, without for
+    ``"none"`` and ``"failed"`` (which flies a point that fails again with traces: that integrator
+    compiles, or loads, when a point first needs it); both for None."""
     from ..control.design import design
-    from ..sim.simulate import prepare, simulate_prepared
+    from ..sim.simulate import prepare_many, simulate_prepared
 
     config = ExperimentConfig(simulation=SimulationConfig(duration=0.1, dt=0.001))
-    run = prepare(config, design(config))
-    for traces in (True, False):
+    d = design(config)
+    for traces in (True, False) if save_traces is None else (save_traces == "all",):
+        run, = prepare_many([(config, d)], traces=traces)
         simulate_prepared([run], traces=traces)
 
 
@@ -154,9 +157,10 @@ def _on_sigterm(signum, frame) -> None:
     os._exit(128 + signum)
 
 
-def init_worker(parent: int | None = None) -> None:
+def init_worker(parent: int | None = None, save_traces: str | None = None) -> None:
     """Pool initializer: leave Ctrl-C to the parent, clean exit on SIGTERM, die with ``parent``
-    (the sweep's pid), one BLAS thread, freed traces kept for the next batch, then warm up."""
+    (the sweep's pid), one BLAS thread, freed traces kept for the next batch, then warm up the
+    integrator the sweep's ``save_traces`` flies first (:func:`warm`)."""
     from .signals import die_with_parent
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and terminates us
@@ -165,7 +169,7 @@ def init_worker(parent: int | None = None) -> None:
         die_with_parent(parent)  # a sweep killed by SIGTERM or SIGKILL leaves no idle worker behind
     set_blas_threads(1)  # for the worker's life (a spawned worker inherits no limit)
     keep_freed_memory()
-    warm()
+    warm(save_traces=save_traces)
 
 
 def run_batch_in_worker(batch: "Batch") -> list[Row]:
@@ -222,7 +226,8 @@ def run_batch(batch: Batch) -> list[Row]:
             continue
         designed.append((task, config, d))
     # the loops and their stability pre-checks, those of one structure in one integration
-    for (task, _, _), run in zip(designed, prepare_many([(config, d) for _, config, d in designed])):
+    traces = batch.save_traces == "all"  # what the points fly first (see _simulate_group)
+    for (task, _, _), run in zip(designed, prepare_many([(config, d) for _, config, d in designed], traces=traces)):
         if isinstance(run, Exception):
             rows[task.id] = Row(id=task.id, values=task.values, status=SIMULATION_FAILED,
                                 error=_error(run, plain=(SimulationError,)))

@@ -66,16 +66,17 @@ class LocalPool:
     where ``multiprocessing.Pool`` would wait forever for the lost batch.
     """
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, *, save_traces: str | None = None):
         self.workers = workers
+        self.save_traces = save_traces  # which integrator to warm up (batch.warm)
         self.executor: ProcessPoolExecutor | None = None
         self.traces_dirs: set[str] = set()
 
     def __enter__(self) -> "LocalPool":
-        warm()  # compiled kernels are inherited by forked workers (spawned ones load numba's disk cache)
+        warm(save_traces=self.save_traces)  # inherited by forked workers (spawned ones load numba's disk cache)
         method = "fork" if sys.platform == "linux" else "spawn"
         self.executor = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context(method),
-                                            initializer=init_worker, initargs=(os.getpid(),))
+                                            initializer=init_worker, initargs=(os.getpid(), self.save_traces))
         return self
 
     def __exit__(self, exc_type, *exc) -> None:
@@ -206,4 +207,5 @@ def start_runner(stack: ExitStack, *, scheduler: str | None, workers: int | None
     if cluster is not None:
         return cluster, batches
     n_proc = min(slots, len(batches))
-    return stack.enter_context(LocalPool(n_proc) if n_proc > 1 else InProcess()), batches
+    save_traces = getattr(batches, "save_traces", None)  # the integrator to warm up: the one the points fly first
+    return stack.enter_context(LocalPool(n_proc, save_traces=save_traces) if n_proc > 1 else InProcess()), batches
