@@ -5,6 +5,8 @@ has stopped (dropped pole, divergence, bounds) is no longer logged; the batch en
 lane has.  The signals of a logged row come from the first RK4 evaluation of the step that starts
 there, which a lane that stopped at that row still sees at its own state: after the last step
 (or when no lane runs any more) the integrator makes that one evaluation and integrates nothing.
+At that evaluation the row is also folded into the lane's tally (:mod:`poledrone.sim.tally`, the
+run's metrics); a run that keeps no traces folds its rows and logs none.
 
 Timing.  Each logged step of ``dt`` is ``nsub`` RK4 substeps.  The disturbance force is held
 over a step; the measurement noise over each substep (the sample due at the substep's start,
