@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .blocks import BLOCK, LEAF
+from .blocks import BLOCK
 from ..config.reference import CircleReference, SetpointReference
 from ..config.schema import ExperimentConfig
 from ..model.names import IDX
@@ -51,14 +51,15 @@ POSITION = (P_X, P_Y, P_Z)
 ESTIMATED = (P_A, P_VA, P_B, P_VB)  # the plant states the estimates V_EST.. estimate, in order
 
 # a lane's parameters (Tally.par[b])
-PAR_POLE_LENGTH, PAR_CX, PAR_CY, PAR_RADIUS, PAR_TX, PAR_TY, PAR_TZ, PAR_F_MIN, PAR_F_MAX = range(9)
-N_PAR = 9
+PAR_POLE_LENGTH, PAR_CX, PAR_CY, PAR_TX, PAR_TY, PAR_TZ, PAR_F_MIN, PAR_F_MAX = range(8)
+N_PAR = 8
 # reference kinds (Tally.kind)
 KIND_OTHER, KIND_CIRCLE, KIND_SETPOINT = 0, 1, 2
 
 # the accumulators of a lane (Tally.acc[b]); whole run unless "window"
-(A_ROWS, A_ROLL, A_PITCH, A_YAW, A_COSCOS, A_POLE2, A_A, A_B, A_T_MAX, A_T_MIN, A_TORQUE, A_ENERGY, A_DU2, A_T,
- A_W_ROWS, A_W_ERR2, A_W_ERR, A_W_ZERR, A_W_RADIUS, A_W_COS, A_W_SIN, A_W_EST2) = range(22)
+# (the rows folded are the run's logged rows, RunTally.rows: not counted again here)
+(A_ROLL, A_PITCH, A_YAW, A_COSCOS, A_POLE2, A_A, A_B, A_T_MAX, A_T_MIN, A_TORQUE, A_ENERGY, A_DU2, A_T,
+ A_W_ROWS, A_W_ERR2, A_W_ERR, A_W_ZERR, A_W_RADIUS, A_W_COS, A_W_SIN, A_W_EST2) = range(21)
 # A_W_EST2 .. + 4: window sums of (estimate - state)^2 for a, va, b, vb
 A_STEP = A_W_EST2 + N_OBS      # set-point: target - initial position (3), m
 A_D0 = A_STEP + 3              # its length, m
@@ -107,14 +108,13 @@ def window_row(config: ExperimentConfig, time: np.ndarray) -> int:
 
 
 def lane_par(config: ExperimentConfig, *, rotor_bounds: tuple[float, float] | None) -> np.ndarray:
-    """A lane's parameters (N_PAR,): pole length (m), circle centre and radius or set-point (m),
+    """A lane's parameters (N_PAR,): pole length (m), circle centre or set-point (m),
     rotor thrust bounds (N; zero when ``rotor_bounds`` is None; read only for a run with rotors)."""
     par = np.zeros(N_PAR)
     par[PAR_POLE_LENGTH] = config.plant.pole_length
     ref = config.reference
     if isinstance(ref, CircleReference):
         par[PAR_CX], par[PAR_CY] = ref.center
-        par[PAR_RADIUS] = ref.radius
     elif isinstance(ref, SetpointReference):
         par[PAR_TX:PAR_TZ + 1] = ref.position
     if rotor_bounds is not None:
@@ -236,7 +236,6 @@ def tally_row(acc, k, t, v, window_row, par, kind, estimates, rotors):
             acc[A_AT_BOUND] += 1.0
     f0, f1, f2 = v[V_FORCE], v[V_FORCE + 1], v[V_FORCE + 2]
     acc[A_FORCE] = _up(acc[A_FORCE], math.sqrt(f0 * f0 + f1 * f1 + f2 * f2))
-    acc[A_ROWS] = k + 1
 
 
 @numba.njit(**BLOCK)

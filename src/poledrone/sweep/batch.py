@@ -29,7 +29,7 @@ from typing import Any
 
 from ..config.schema import ExperimentConfig
 from ..config.simulation import SimulationConfig
-from ..config.loader import validate
+from ..config.loader import resolved_dict, validate
 from ..results.table import DESIGN_FAILED, SIMULATION_FAILED, Row
 
 
@@ -311,14 +311,8 @@ def _measure(task: Task, run, result, batch: Batch) -> Row:
 
 def design_key(config: ExperimentConfig, resolved: dict[str, Any] | None = None) -> str:
     """What :func:`~poledrone.control.design.design` reads: the design plant, controller and observer
-    (JSON); ``resolved``: :func:`~poledrone.config.loader.resolved_dict` of ``config``, if at hand
-    (the same key, from its parts)."""
-    if resolved is None:
-        parts = [None if m is None else m.model_dump(mode="json", exclude_none=True)
-                 for m in (config.model_plant, config.controller, config.observer)]
-    else:
-        parts = design_parts(config, resolved)
-    return json.dumps(parts, sort_keys=True)
+    (JSON); ``resolved``: :func:`~poledrone.config.loader.resolved_dict` of ``config``, if at hand."""
+    return json.dumps(design_parts(config, resolved_dict(config) if resolved is None else resolved), sort_keys=True)
 
 
 def design_parts(config: ExperimentConfig, resolved: dict[str, Any]) -> list:
