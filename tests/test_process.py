@@ -147,15 +147,20 @@ def test_status_line_says_the_status_once(tmp_path):
     assert r.exit_code == 1 and r.stdout.splitlines()[0] == "circle: pole dropped past 0.01 deg at t = 0.082 s"
 
 
-def test_out_pointing_at_a_folder_names_the_folder(tmp_path):
+def test_out_pointing_at_a_folder_names_the_folder(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 
+    import poledrone.experiment as experiment
     from poledrone.cli import app
 
+    flown = []
+    original = experiment.simulate
+    monkeypatch.setattr(experiment, "simulate", lambda *a, **k: flown.append(1) or original(*a, **k))
     r = CliRunner().invoke(app, ["run", str(CONFIGS / "circle.yaml"), "--set", "simulation.duration=0.5",
                                  "--out", str(tmp_path)])
     assert r.exit_code == 2
     assert r.stderr.splitlines() == [f"error: {tmp_path}: is a folder: give the run file's path (e.g. DIR/NAME.h5)"]
+    assert flown == []  # said before the run (a cold first run compiles for seconds first)
 
 
 SWALLOWED = """

@@ -102,9 +102,12 @@ def run(
     """Design, simulate the nonlinear closed loop, write the HDF5 file and print the metrics."""
     from .config.checks import run_warnings
     from .experiment import run_experiment
+    from .results.atomic import check_file_path
     from .shell import check_interrupted
 
     cfg = _load(config, set_)
+    if out is not None:
+        check_file_path(out)  # a folder given for the file: said before the run, not after it
     for line in run_warnings(cfg):
         err(f"warning: {line}")
     _announce_compilation()

@@ -9,6 +9,7 @@ filesystem), is never touched.
 
 from __future__ import annotations
 
+import errno
 import os
 import re
 import socket
@@ -75,3 +76,9 @@ def remove_dead_temporaries(folder: Path) -> list[Path]:
         except OSError:
             pass
     return removed
+
+
+def check_file_path(path: Path) -> None:
+    """Raise IsADirectoryError if ``path``, meant for a file, is a folder."""
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a folder: give the run file's path (e.g. DIR/NAME.h5)", str(path))

@@ -21,7 +21,6 @@ process (:mod:`poledrone.results.atomic`); the next run writing into that folder
 
 from __future__ import annotations
 
-import errno
 import json
 import signal
 import threading
@@ -39,7 +38,7 @@ from ..config.schema import ExperimentConfig
 from ..control.design import Design
 from ..config.checks import run_warnings
 from ..config.loader import resolved_dict
-from .atomic import finish, make_temporary, remove_dead_temporaries
+from .atomic import check_file_path, finish, make_temporary, remove_dead_temporaries
 from .metrics import Metrics
 from ..model.names import INPUT_LONG_NAMES, INPUT_NAMES, INPUT_UNITS, STATE_LONG_NAMES, STATE_NAMES, STATE_UNITS
 from ..sim.simulate import ESTIMATE_NAMES, SimResult
@@ -196,8 +195,7 @@ def write_run(path: str | Path, *, config: ExperimentConfig, design: Design, res
     if not result.has_traces:
         raise ValueError("the run was integrated without traces (a sweep with save_traces: none): no run file to write")
     path = Path(path)
-    if path.is_dir():
-        raise IsADirectoryError(errno.EISDIR, "is a folder: give the run file's path (e.g. DIR/NAME.h5)", str(path))
+    check_file_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if clean:
         remove_dead_temporaries(path.parent)

@@ -32,13 +32,16 @@ import numba
 import numpy as np
 
 from ..model.pole import N_PARAMS, N_TRIG, rhs_lanes
-from . import opt_level
+from . import opt_level, two_cores
 from .layout import (
     ACT_IDEAL, N_FORCE, N_OBS, N_PLANT, N_ROTORS, N_U, OBS_INPUTS, P_A, R_CMD, R_DELAYED, R_F, R_F_CMD, R_HELD,
     R_NOISE, R_U, R_V, R_Y, REF_ROWS, SIG_CMD, SIG_DELAYED, SIG_DU, SIG_FORCE, SIG_ROTOR, SIG_ROTOR_CMD, SIG_U,
 )
 
 JIT = dict(cache=True, error_model="numpy")
+# A cold integrator compiles in two processes (:mod:`poledrone.sim.two_cores`); its listener is
+# registered before the level's, so the compilations it starts are outermost ones for the level.
+TWO_CORES = two_cores.install()
 OPT_LEVEL = opt_level.install()  # the kernels compile at LLVM -O2 (:mod:`poledrone.sim.opt_level`)
 # The blocks allocate nothing, so they are compiled without numba's reference counting of
 # arrays (``_nrt=False``): every array argument of a call would otherwise be counted on entry

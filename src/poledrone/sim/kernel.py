@@ -21,12 +21,15 @@ so a delay of whole steps is exact: the delayed trace is the command trace shift
 
 from __future__ import annotations
 
+import operator
+
 import numba
 import numpy as np
+from numba.core import types
 
 from ..model.pole import TRIG_COS_PITCH, TRIG_COS_ROLL, impulse_jump
 from .blocks import (  # noqa: F401  (the named tuples are the kernel's argument types)
-    BLOCK, Actuators, Controller, Limits, Noise, Schedule, Work, evaluate, log_signals, noise_at,
+    BLOCK, TWO_CORES, Actuators, Controller, Limits, Noise, Schedule, Work, evaluate, log_signals, noise_at, plant_rhs,
     step_filters,
 )
 from .layout import (
@@ -229,3 +232,43 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, force, pushes, N: Nois
                 if status[b] == RUNNING:
                     apply_pushes(X, step + 1, pushes, P, b, impulse)
         running = check_and_log(X, step, L, status, n_valid, outside, states)
+
+
+def first_calls(args: tuple) -> tuple[tuple, tuple]:
+    """The compiled callees a compilation of :func:`integrate` for the numba argument types ``args``
+    (its parameters' order) compiles, with the types integrate calls them with, split for two cores
+    (:mod:`poledrone.sim.two_cores`): (ahead, here), each of (dispatcher, argument types).
+
+    ahead: the evaluation, about half of the whole compilation; here: the tally, the checks, the
+    noise, the filters' sample step and the impulses.  The types mirror integrate's calls above;
+    ``tests/test_two_cores.py`` checks that a cold compilation then compiles none of them again.
+    """
+    X, ref, dt, P, C, A, force, pushes, N, L, sz, w, T, states, signals, status, n_valid, outside, slope = args
+    i64 = types.int64
+
+    def field(tup, name):
+        return tup.types[tup.instance_class._fields.index(name)]
+
+    def item(array, index):
+        return typing.resolve_function_type(operator.getitem, (array, index), {}).return_type
+
+    typing = evaluate.typingctx
+    typing.refresh()
+    R, trig, S, K = field(w, "R"), field(w, "trig"), field(w, "S"), field(w, "K")
+    nc, no = field(sz, "n_ctrl"), field(sz, "n_obs")
+    ahead = ((evaluate, (S, ref, i64, force, i64, i64, types.boolean, P, C, A, sz, R, trig, field(w, "buf"), K,
+                         i64, i64)),)
+    # the plant first: the child's evaluation reaches it about when it is done, and loads it from the cache
+    here = [(plant_rhs, (S, item(R, types.slice2_type), P, item(force, types.intp), K, trig, types.uint64,
+                         types.uint64)),
+            (tally_lane, (X, R, trig, field(C, "ustar"), ref, i64, force, i64, T, nc, no, field(sz, "actuator"),
+                          i64, dt, i64)),
+            (check_and_log, (X, i64, L, status, n_valid, outside, states)),
+            (noise_at, (types.float64, N, R, i64, i64)),
+            (step_filters, (X, i64, nc, no, R, i64, i64))]
+    if pushes != types.none:
+        here.append((apply_pushes, (X, i64, pushes, P, i64, field(w, "impulse"))))
+    return ahead, tuple(here)
+
+
+TWO_CORES.watch(integrate, plan=first_calls)

@@ -30,7 +30,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parent.parent
 # folders of the modules whose functions numba compiles with cache=True
 KERNEL_DIRS = (PACKAGE / "sim", PACKAGE / "model")
-COMPILE_MESSAGE = "compiling the simulation kernels (first run only, about 8 s)..."
+COMPILE_MESSAGE = "compiling the simulation kernels (first run only, about 6 s)..."
 STAMP = "poledrone-kernels.stamp"  # in a __pycache__: the fingerprint its numba files belong to
 
 

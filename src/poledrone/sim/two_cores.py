@@ -1,0 +1,164 @@
+"""A cold integrator compiles on two cores: part of it in a forked process, the rest here.
+
+numba compiles a function's callees one after the other, in the process that needs them.  The
+integrator's first compilation (:func:`~poledrone.sim.kernel.integrate`, 8-9 s on the 2-core
+benchmark machine) is mostly its callees: the loop's evaluation alone is about half of it.  When
+numba starts compiling a watched function (it announces a compilation only after its disk cache
+had no copy), :class:`TwoCoreCompile` asks the function's *plan* which callees it will compile
+and with which argument types, then forks: the child compiles the plan's ``ahead`` callees into
+numba's cache and exits; this process compiles the ``here`` callees meanwhile, waits for the
+child, and lets numba go on, which now finds every callee compiled or cached.  The compiled code
+is the same either way (numba's cache holds what the child compiled), so the results are too.
+
+Where the plan's types miss what the function really calls, numba compiles the callee again
+here: slower, never wrong.  A child that fails or is killed costs only its work: numba then
+compiles that callee here.  The child says nothing (its stdout and stderr are /dev/null), takes
+the default action on SIGINT and SIGTERM, and is killed if this process is interrupted while it
+waits; it never returns into the caller's code (``os._exit``).
+
+Only on Linux (``os.fork`` elsewhere is either missing or unsafe with system frameworks), and
+only once per watched signature in a process.  The listener must be registered before
+:mod:`poledrone.sim.opt_level`'s, so that a compilation here is an outermost one for it and an
+interrupt raised here leaves no listener half way through a compilation.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from numba.core import event
+
+Job = tuple  # (numba dispatcher, tuple of numba argument types)
+Plan = Callable[[tuple], tuple[Sequence[Job], Sequence[Job]]]  # argument types -> (ahead, here)
+
+
+@dataclass(frozen=True)
+class Split:
+    """What one split compilation did (:attr:`TwoCoreCompile.last`).
+
+    Attributes
+    ----------
+    function : the watched function's name
+    forked : whether a child compiled the ``ahead`` jobs (False: none to do, or no fork here)
+    child_ok : the child exited with status 0
+    here_s : seconds this process spent on the ``here`` jobs
+    waited_s : seconds it then waited for the child
+    """
+
+    function: str
+    forked: bool
+    child_ok: bool
+    here_s: float
+    waited_s: float
+
+
+class TwoCoreCompile(event.Listener):
+    """A ``numba:compile`` listener splitting the first compilation of watched functions over two
+    processes (:meth:`watch` registers a function and its plan)."""
+
+    def __init__(self):
+        self.plans: dict[int, Plan] = {}
+        self.done: set[tuple[int, tuple]] = set()
+        self.last: Split | None = None
+
+    def watch(self, dispatcher, *, plan: Plan) -> None:
+        """Split ``dispatcher``'s compilations with ``plan`` (argument types -> (ahead, here))."""
+        self.plans[id(dispatcher)] = plan
+
+    def on_start(self, ev) -> None:
+        data = ev.data or {}
+        dispatcher = data.get("dispatcher")
+        plan = self.plans.get(id(dispatcher))
+        if plan is None:
+            return
+        args = tuple(data.get("args") or ())
+        key = (id(dispatcher), args)
+        if key in self.done:
+            return
+        self.done.add(key)
+        try:
+            ahead, here = plan(args)
+        except Exception:  # a plan that cannot read these types: numba compiles as it would
+            return
+        ahead = [(d, sig) for d, sig in ahead if tuple(sig) not in d.overloads]
+        pid = _fork_compiler(ahead) if ahead and sys.platform == "linux" else 0
+        forked = bool(pid)
+        t0 = t1 = time.perf_counter()
+        child_ok = False
+        try:
+            for d, sig in here:
+                try:
+                    d.compile(tuple(sig))
+                except Exception:  # the function's own compilation reports it, with its context
+                    pass
+            t1 = time.perf_counter()
+            if pid:
+                child_ok = _wait(pid)
+                pid = 0
+        finally:
+            if pid:  # interrupted: the child's work is not awaited
+                _kill(pid)
+        self.last = Split(function=getattr(dispatcher, "__name__", "?"), forked=forked, child_ok=child_ok,
+                          here_s=t1 - t0, waited_s=time.perf_counter() - t1)
+
+    def on_end(self, ev) -> None:
+        pass
+
+
+def _fork_compiler(jobs: Sequence[Job]) -> int:
+    """Fork a child compiling ``jobs`` into numba's cache; its pid (0 if the fork failed)."""
+    try:
+        pid = os.fork()
+    except OSError:
+        return 0
+    if pid:
+        return pid
+    code = 1
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        for d, sig in jobs:
+            d.compile(tuple(sig))
+        code = 0
+    finally:
+        os._exit(code)
+
+
+def _wait(pid: int) -> bool:
+    """Reap the child; whether it exited with status 0."""
+    while True:
+        try:
+            _, status = os.waitpid(pid, 0)
+        except ChildProcessError:
+            return False
+        except InterruptedError:
+            continue
+        return os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+
+
+def _kill(pid: int) -> None:
+    try:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    except OSError:
+        pass
+
+
+_installed: TwoCoreCompile | None = None
+
+
+def install() -> TwoCoreCompile:
+    """Register the process's one :class:`TwoCoreCompile` (again: the same one); returns it."""
+    global _installed
+    if _installed is None:
+        _installed = TwoCoreCompile()
+        event.register("numba:compile", _installed)
+    return _installed

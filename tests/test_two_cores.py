@@ -1,0 +1,173 @@
+"""The cold integrator's compilation split over two processes (poledrone.sim.two_cores)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+import types
+
+import numba
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from poledrone.sim import kernel, two_cores
+
+# A cold process: a traced run, then the same run without traces (a second signature of the
+# integrator, the one sweeps compile).  It reports what this process compiled itself, the splits,
+# and the tally of each run, for comparison with the same runs here (from the warm cache).
+COLD = """
+import json, sys, time
+import numpy as np
+from numba.core import event
+from poledrone.config.loader import config_from_dict
+from poledrone.control.design import design
+from poledrone.sim import blocks, kernel
+from poledrone.sim.simulate import prepare, simulate_prepared
+
+compiled = []
+class Record(event.Listener):
+    def on_start(self, ev):
+        compiled.append(ev.data["dispatcher"].py_func.__name__)
+    def on_end(self, ev):
+        pass
+event.register("numba:compile", Record())
+
+config = config_from_dict(json.loads(sys.argv[1]))
+run = prepare(config, design(config))
+out = {"sums": [], "splits": [], "compiled": []}
+for traces in (True, False):  # the first compilation came with prepare's stability check
+    result, = simulate_prepared([run], traces=traces)
+    out["sums"].append(result.tally.sums.tolist())
+    split = blocks.TWO_CORES.last
+    out["splits"].append([split.function, split.forked, split.child_ok])
+    out["compiled"].append(list(compiled))
+    compiled.clear()
+    if traces:  # one signature of each planned callee: the plan's types are integrate's
+        ahead, here = kernel.first_calls(kernel.integrate.signatures[0])
+        out["overloads"] = {d.py_func.__name__: [len(d.overloads), tuple(sig) in d.overloads]
+                            for d, sig in (*ahead, *here)}
+print(json.dumps(out))
+"""
+CONFIG = {"name": "cold", "simulation": {"duration": 0.5}}
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the split forks: Linux only")
+def test_a_cold_integrator_compiles_its_evaluation_in_a_child_and_flies_the_same(tmp_path):
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"),
+           "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, "-c", COLD, json.dumps(CONFIG)], capture_output=True, text=True, env=env,
+                          cwd=tmp_path, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.splitlines()[-1])
+    traced, untraced = out["compiled"]
+    # the first compilation forked, and its child compiled the evaluation: this process loaded it
+    assert out["splits"][0] == ["integrate", True, True]
+    assert "integrate" in traced and "evaluate" not in traced
+    # the plan's types are the ones integrate calls with: no callee of the plan compiled twice
+    assert len(out["overloads"]) == 6
+    for name, (count, planned) in out["overloads"].items():
+        assert count == 1 and planned, (name, count, planned)
+    for name in ("tally_lane", "check_and_log", "noise_at", "step_filters", "rhs_lanes"):
+        assert traced.count(name) == 1, (name, traced)
+    # the integrator without logs: the evaluation is the same one, so nothing to fork
+    assert out["splits"][1] == ["integrate", False, False]
+    assert "evaluate" not in untraced and untraced.count("check_and_log") == 1
+    # the child's compiled code flies as this process's (the warm cache) does, bit for bit
+    from poledrone.config.loader import config_from_dict
+    from poledrone.control.design import design
+    from poledrone.sim.simulate import prepare, simulate_prepared
+    config = config_from_dict(CONFIG)
+    run = prepare(config, design(config))
+    for traces, sums in zip((True, False), out["sums"]):
+        result, = simulate_prepared([run], traces=traces)
+        np.testing.assert_array_equal(np.asarray(sums), result.tally.sums)
+
+
+# --------------------------------------------------------------------------- the listener alone
+@numba.njit(cache=False)
+def _double(x):
+    return 2.0 * x
+
+
+class _Job:
+    """A stand-in for a dispatcher: its compile runs ``action`` (in the child or here)."""
+
+    def __init__(self, action):
+        self.action, self.overloads = action, {}
+
+    def compile(self, sig):
+        self.action()
+
+
+def _event(dispatcher, args=(numba.float64,)):
+    return types.SimpleNamespace(data={"dispatcher": dispatcher, "args": args})
+
+
+def test_other_functions_and_a_second_start_are_left_alone():
+    listener = two_cores.TwoCoreCompile()
+    calls = []
+    listener.watch(_double, plan=lambda args: calls.append(args) or ((), ()))
+    listener.on_start(_event(kernel.tally_lane))
+    assert calls == [] and listener.last is None
+    listener.on_start(_event(_double))
+    listener.on_start(_event(_double))  # the same signature again: planned once
+    assert calls == [(numba.float64,)]
+    assert listener.last == two_cores.Split(function="_double", forked=False, child_ok=False,
+                                            here_s=listener.last.here_s, waited_s=listener.last.waited_s)
+
+
+def test_a_plan_that_fails_changes_nothing():
+    listener = two_cores.TwoCoreCompile()
+    listener.watch(_double, plan=lambda args: 1 / 0)
+    listener.on_start(_event(_double))
+    assert listener.last is None
+    assert _double(1.5) == 3.0
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the split forks: Linux only")
+def test_a_failing_child_and_a_failing_job_here_leave_the_compilation_to_numba():
+    listener = two_cores.TwoCoreCompile()
+    here = []
+    listener.watch(_double, plan=lambda args: ([(_Job(lambda: 1 / 0), args)],
+                                               [(_Job(lambda: here.append(1) or 1 / 0), args)]))
+    listener.on_start(_event(_double))
+    assert here == [1]
+    assert listener.last.forked and not listener.last.child_ok
+    assert _double(2.0) == 4.0
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the split forks: Linux only")
+def test_an_interrupt_while_compiling_here_kills_the_child():
+    listener = two_cores.TwoCoreCompile()
+    started = []
+
+    def interrupt():
+        started.append(time.perf_counter())
+        raise KeyboardInterrupt
+
+    listener.watch(_double, plan=lambda args: ([(_Job(lambda: time.sleep(60)), args)], [(_Job(interrupt), args)]))
+    before = set(_children())
+    with pytest.raises(KeyboardInterrupt):
+        listener.on_start(_event(_double))
+    assert started and set(_children()) == before  # the sleeping child is gone, and reaped
+    assert time.perf_counter() - started[0] < 30
+
+
+def _children() -> list[int]:
+    """This process's live (or zombie) children."""
+    me = os.getpid()
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == me:
+                found.append(int(entry))
+    return found
