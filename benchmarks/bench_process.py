@@ -5,6 +5,9 @@ the OS file cache):
 
 * ``poledrone validate configs/circle.yaml``                      (target <= 0.3 s)
 * ``poledrone run configs/circle.yaml --out <tmp>/circle.h5``      (target <= 1.0 s)
+* the first run in a fresh environment: ``poledrone run configs/circle.yaml`` with numba's cache
+  pointed at a new empty folder each time (``NUMBA_CACHE_DIR``), so it compiles the kernels
+  (``--cold`` runs, default 3; target <= 7 s)
 * ``python benchmarks/pc_user_circle.py`` -- the same design and closed loop with
   python-control (``control.lqr``, ``control.input_output_response`` on the same output
   times), as interconnected blocks and, with ``--loop one-nlsys``, as one hand-written
@@ -49,11 +52,11 @@ def poledrone_cmd() -> list[str]:
 CHILD_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
 
-def timed(cmd: list[str]) -> tuple[float, float, str]:
-    """(wall s, CPU s = user + sys of the child, stdout); raises if the command fails."""
+def timed(cmd: list[str], *, env: dict[str, str] | None = None) -> tuple[float, float, str]:
+    """(wall s, CPU s = user + sys of the child and its children, stdout); raises if the command fails."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=CHILD_ENV)
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env or CHILD_ENV)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if out.returncode != 0:
@@ -77,6 +80,22 @@ def measure(label: str, cmd: list[str], *, repeats: int, warm: bool) -> dict:
     return row
 
 
+def measure_cold(label: str, cmd: list[str], *, repeats: int, tmp: Path) -> dict:
+    """``cmd`` ``repeats`` times, each with numba's cache in a new empty folder (a fresh environment)."""
+    walls, cpus = [], []
+    for k in range(repeats):
+        cache = tmp / f"numba-cold-{k}"
+        wall, cpu, _ = timed(cmd, env={**CHILD_ENV, "NUMBA_CACHE_DIR": str(cache)})
+        shutil.rmtree(cache, ignore_errors=True)
+        walls.append(wall)
+        cpus.append(cpu)
+    row = {"label": label, "wall": statistics.median(walls), "wall_min": min(walls), "wall_max": max(walls),
+           "cpu": statistics.median(cpus)}
+    print(f"  {label:<52} {row['wall']:7.2f} s  (min {row['wall_min']:.2f}, max {row['wall_max']:.2f}; "
+          f"CPU {row['cpu']:.2f} s)", flush=True)
+    return row
+
+
 def cpu_model() -> str:
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as f:
@@ -94,6 +113,7 @@ def main(argv=None) -> int:
     p.add_argument("--skip-interconnect", action="store_true",
                    help="skip the interconnected python-control script (the slow one, ~20 s a run)")
     p.add_argument("--skip-one-nlsys", action="store_true", help="skip the one-nlsys python-control script")
+    p.add_argument("--cold", type=int, default=3, help="first runs in a fresh environment to time (default 3; 0 skips)")
     args = p.parse_args(argv)
 
     import control
@@ -118,6 +138,9 @@ def main(argv=None) -> int:
         run = measure(f"poledrone run {config} --out <tmp>/circle.h5",
                       [*pd, "run", config, "--out", str(tmp / "circle.h5"), "--json"], repeats=args.repeats, warm=True)
         pd_rms = json.loads(run["stdout"])["rms_position_error_m"]
+        cold = (measure_cold(f"first poledrone run {config} (empty numba cache)",
+                             [*pd, "run", config, "--out", str(tmp / "cold.h5")], repeats=args.cold, tmp=tmp)
+                if args.cold > 0 else None)
         timed([sys.executable, "-c", "import control"])  # python-control's files in the OS cache too
         pcs = []
         script = str(ROOT / "benchmarks" / "pc_user_circle.py")
@@ -129,6 +152,9 @@ def main(argv=None) -> int:
         ok = True
         print(f"  poledrone validate: {validate['wall']:.2f} s (target <= 0.3 s: {'met' if validate['wall'] <= 0.3 else 'NOT met'})")
         print(f"  poledrone run:      {run['wall']:.2f} s (target <= 1.0 s: {'met' if run['wall'] <= 1.0 else 'NOT met'})")
+        if cold is not None:
+            print(f"  first run (compiling): {cold['wall']:.2f} s, median of {args.cold} (slowest {cold['wall_max']:.2f} s; "
+                  f"target <= 7 s: {'met' if cold['wall'] <= 7.0 else 'NOT met'})")
         for row in pcs:
             res = json.loads(row["stdout"].splitlines()[-1])
             rel = abs(res["rms_position_error_m"] - pd_rms) / pd_rms
