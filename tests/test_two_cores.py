@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -20,7 +21,8 @@ from poledrone.sim import kernel, two_cores
 # integrator, the one sweeps compile).  It reports what this process compiled itself, the splits,
 # and the tally of each run, for comparison with the same runs here (from the warm cache).
 COLD = """
-import json, sys, time
+import json, os, sys, time
+import numba
 import numpy as np
 from numba.core import event
 from poledrone.config.loader import config_from_dict
@@ -29,16 +31,19 @@ from poledrone.sim import blocks, kernel
 from poledrone.sim.simulate import prepare, simulate_prepared
 
 compiled = []
-class Record(event.Listener):
+class Record(event.Listener):  # registered after poledrone's listeners: sees the level they set
     def on_start(self, ev):
         compiled.append(ev.data["dispatcher"].py_func.__name__)
+        with open(sys.argv[2], "a") as f:  # this process's and the child's compilations, at their level
+            f.write(json.dumps([os.getpid(), ev.data["dispatcher"].py_func.__module__, compiled[-1],
+                                int(numba.config.OPT)]) + "\\n")
     def on_end(self, ev):
         pass
 event.register("numba:compile", Record())
 
 config = config_from_dict(json.loads(sys.argv[1]))
 run = prepare(config, design(config))
-out = {"sums": [], "splits": [], "compiled": []}
+out = {"sums": [], "splits": [], "compiled": [], "pid": os.getpid()}
 for traces in (True, False):  # the first compilation came with prepare's stability check
     result, = simulate_prepared([run], traces=traces)
     out["sums"].append(result.tally.sums.tolist())
@@ -59,14 +64,22 @@ CONFIG = {"name": "cold", "simulation": {"duration": 0.5}}
 def test_a_cold_integrator_compiles_its_evaluation_in_a_child_and_flies_the_same(tmp_path):
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"),
            "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.run([sys.executable, "-c", COLD, json.dumps(CONFIG)], capture_output=True, text=True, env=env,
-                          cwd=tmp_path, timeout=600)
+    levels = tmp_path / "levels.jsonl"
+    proc = subprocess.run([sys.executable, "-c", COLD, json.dumps(CONFIG), str(levels)], capture_output=True, text=True,
+                          env=env, cwd=tmp_path, timeout=600)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.splitlines()[-1])
     traced, untraced = out["compiled"]
     # the first compilation forked, and its child compiled the evaluation: this process loaded it
     assert out["splits"][0] == ["integrate", True, True]
     assert "integrate" in traced and "evaluate" not in traced
+    # the child compiled it at the kernels' level, as this process compiled the rest
+    seen = [json.loads(line) for line in levels.read_text().splitlines()]
+    children = {pid for pid, _, name, _ in seen if name == "evaluate"}
+    assert len(children) == 1 and out["pid"] not in children
+    assert {pid for pid, *_ in seen} == children | {out["pid"]}
+    if not os.environ.get("NUMBA_OPT"):
+        assert {level for _, module, _, level in seen if module.startswith("poledrone.")} == {2}, seen
     # the plan's types are the ones integrate calls with: no callee of the plan compiled twice
     assert len(out["overloads"]) == 6
     for name, (count, planned) in out["overloads"].items():
@@ -155,6 +168,97 @@ def test_an_interrupt_while_compiling_here_kills_the_child():
         listener.on_start(_event(_double))
     assert started and set(_children()) == before  # the sleeping child is gone, and reaped
     assert time.perf_counter() - started[0] < 30
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the split forks: Linux only")
+def test_an_interrupt_right_after_the_fork_kills_the_child(monkeypatch):
+    """SIGTERM (a KeyboardInterrupt in the CLI) landing between the fork and the wait: the child
+    is still killed and reaped, not left compiling on its own."""
+    listener = two_cores.TwoCoreCompile()
+    listener.watch(_double, plan=lambda args: ([(_Job(lambda: time.sleep(60)), args)], ()))
+    real_fork = os.fork
+
+    def fork_then_signal():
+        pid = real_fork()
+        if pid:
+            os.kill(os.getpid(), signal.SIGTERM)  # the handler runs at once unless the signal is held back
+        return pid
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    before = set(_children())
+    saved = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        monkeypatch.setattr(os, "fork", fork_then_signal)
+        with pytest.raises(KeyboardInterrupt):
+            listener.on_start(_event(_double))
+        monkeypatch.undo()
+        left = set(_children()) - before
+    finally:
+        signal.signal(signal.SIGTERM, saved)
+    for pid in left:  # (only when the test fails: no sleeper left behind)
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    assert left == set()
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, ()) == set()  # nothing left blocked
+
+
+# A process whose split's child sleeps (its pid in a file) while this process is killed by SIGKILL.
+KILLED = """
+import os, signal, sys, time
+from poledrone.sim import two_cores
+
+class Job:
+    overloads = {}
+    def __init__(self, action):
+        self.action = action
+    def compile(self, sig):
+        self.action()
+
+def sleep():
+    with open(sys.argv[1] + ".tmp", "w") as f:
+        f.write(str(os.getpid()))
+    os.replace(sys.argv[1] + ".tmp", sys.argv[1])
+    time.sleep(60)
+
+def die():
+    while not os.path.exists(sys.argv[1]):
+        time.sleep(0.01)
+    time.sleep(0.2)  # the child is past its setup
+    os.kill(os.getpid(), signal.SIGKILL)
+
+listener = two_cores.TwoCoreCompile()
+dispatcher = object()
+listener.watch(dispatcher, plan=lambda args: ([(Job(sleep), ())], [(Job(die), ())]))
+listener.on_start(type("Event", (), {"data": {"dispatcher": dispatcher, "args": ()}})())
+"""
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the split forks: Linux only")
+def test_the_child_dies_with_a_killed_process(tmp_path):
+    pid_file = tmp_path / "child.pid"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, "-c", KILLED, str(pid_file)], env=env, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    child = int(pid_file.read_text())
+    deadline = time.monotonic() + 10
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    alive = _alive(child)
+    if alive:  # (only when the test fails)
+        os.kill(child, signal.SIGKILL)
+    assert not alive
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie has ended)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except OSError:
+        return False
 
 
 def _children() -> list[int]:

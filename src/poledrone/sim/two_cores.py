@@ -14,7 +14,8 @@ Where the plan's types miss what the function really calls, numba compiles the c
 here: slower, never wrong.  A child that fails or is killed costs only its work: numba then
 compiles that callee here.  The child says nothing (its stdout and stderr are /dev/null), takes
 the default action on SIGINT and SIGTERM, and is killed if this process is interrupted while it
-waits; it never returns into the caller's code (``os._exit``).
+waits (both signals are held back from just before the fork until that is sure) or dies; it never
+returns into the caller's code (``os._exit``).
 
 Only on Linux (``os.fork`` elsewhere is either missing or unsafe with system frameworks), and
 only once per watched signature in a process.  The listener must be registered before
@@ -24,6 +25,7 @@ interrupt raised here leaves no listener half way through a compilation.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import sys
@@ -35,6 +37,8 @@ from numba.core import event
 
 Job = tuple  # (numba dispatcher, tuple of numba argument types)
 Plan = Callable[[tuple], tuple[Sequence[Job], Sequence[Job]]]  # argument types -> (ahead, here)
+INTERRUPTS = {signal.SIGINT, signal.SIGTERM}
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 @dataclass(frozen=True)
@@ -86,11 +90,20 @@ class TwoCoreCompile(event.Listener):
         except Exception:  # a plan that cannot read these types: numba compiles as it would
             return
         ahead = [(d, sig) for d, sig in ahead if tuple(sig) not in d.overloads]
-        pid = _fork_compiler(ahead) if ahead and sys.platform == "linux" else 0
-        forked = bool(pid)
+        fork = bool(ahead) and sys.platform == "linux"
+        # SIGINT and SIGTERM wait from before the fork until the try below is entered: an interrupt in
+        # between would leave the child neither awaited nor killed (and would unwind the child's copy
+        # of this stack into the caller's code)
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, INTERRUPTS) if fork else None
+        pid = 0
         t0 = t1 = time.perf_counter()
         child_ok = False
         try:
+            if fork:
+                pid = _fork_compiler(ahead, mask=mask)
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # an interrupt that came meanwhile raises here
+                mask = None
+            forked = bool(pid)
             for d, sig in here:
                 try:
                     d.compile(tuple(sig))
@@ -103,6 +116,8 @@ class TwoCoreCompile(event.Listener):
         finally:
             if pid:  # interrupted: the child's work is not awaited
                 _kill(pid)
+            if mask is not None:
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         self.last = Split(function=getattr(dispatcher, "__name__", "?"), forked=forked, child_ok=child_ok,
                           here_s=t1 - t0, waited_s=time.perf_counter() - t1)
 
@@ -110,8 +125,14 @@ class TwoCoreCompile(event.Listener):
         pass
 
 
-def _fork_compiler(jobs: Sequence[Job]) -> int:
-    """Fork a child compiling ``jobs`` into numba's cache; its pid (0 if the fork failed)."""
+def _fork_compiler(jobs: Sequence[Job], *, mask) -> int:
+    """Fork a child compiling ``jobs`` into numba's cache; its pid (0 if the fork failed).
+
+    Called with SIGINT and SIGTERM blocked; the child unblocks them (``mask``: the signal mask to
+    restore) once they take their default action, and is killed when this process dies, however
+    it dies (Linux ``PR_SET_PDEATHSIG``: no orphan compiling on, holding this process's files).
+    """
+    parent = os.getpid()
     try:
         pid = os.fork()
     except OSError:
@@ -122,6 +143,8 @@ def _fork_compiler(jobs: Sequence[Job]) -> int:
     try:
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        _die_with(parent)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         null = os.open(os.devnull, os.O_WRONLY)
         os.dup2(null, 1)
         os.dup2(null, 2)
@@ -130,6 +153,16 @@ def _fork_compiler(jobs: Sequence[Job]) -> int:
         code = 0
     finally:
         os._exit(code)
+
+
+def _die_with(parent: int) -> None:
+    """In the child: SIGKILL when process ``parent`` dies (or at once if it is gone already)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    except (OSError, AttributeError):  # no prctl: the child ends with its compilation
+        pass
+    if os.getppid() != parent:
+        os._exit(1)
 
 
 def _wait(pid: int) -> bool:
@@ -145,11 +178,15 @@ def _wait(pid: int) -> bool:
 
 
 def _kill(pid: int) -> None:
+    """Kill and reap the child, a second interrupt held back until it is reaped (no zombie)."""
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, INTERRUPTS)
     try:
         os.kill(pid, signal.SIGKILL)
         os.waitpid(pid, 0)
     except OSError:
         pass
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 _installed: TwoCoreCompile | None = None
