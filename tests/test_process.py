@@ -180,9 +180,19 @@ main()
 """
 
 
-def test_a_ctrl_c_swallowed_by_a_library_still_interrupts_the_run(tmp_path):
+# A Ctrl-C landing in a ctypes callback (llvmlite calls one per module numba compiles): Python
+# cannot raise it there and reports it on stderr ("Exception ignored on calling ctypes callback").
+IN_CALLBACK = SWALLOWED.replace("""    try:
+        signal.raise_signal(signal.SIGINT)
+    except KeyboardInterrupt:
+        pass""", """    import ctypes
+    ctypes.CFUNCTYPE(None)(lambda: signal.raise_signal(signal.SIGINT))()""")
+
+
+@pytest.mark.parametrize("script", [SWALLOWED, IN_CALLBACK], ids=["swallowed", "in_a_ctypes_callback"])
+def test_a_ctrl_c_swallowed_by_a_library_still_interrupts_the_run(tmp_path, script):
     out = tmp_path / "runs" / "r.h5"
-    proc = subprocess.run([sys.executable, "-c", SWALLOWED, "run", str(CONFIGS / "circle.yaml"),
+    proc = subprocess.run([sys.executable, "-c", script, "run", str(CONFIGS / "circle.yaml"),
                            "--set", "simulation.duration=0.5", "--out", str(out)],
                           capture_output=True, text=True, cwd=tmp_path, env=_env(), timeout=300)
     assert proc.returncode == 130, (proc.stdout, proc.stderr)

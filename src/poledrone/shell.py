@@ -116,6 +116,20 @@ def _interrupt(signum, frame) -> None:
     raise KeyboardInterrupt
 
 
+def _quiet_interrupts(hook):
+    """``sys.unraisablehook`` that drops the report of a KeyboardInterrupt that C code could not
+    raise (a Ctrl-C landing in a ctypes callback, e.g. llvmlite's while numba compiles, or in a
+    ``__del__``): its traceback would break the one-line promise, and :func:`check_interrupted`
+    raises it again.  Anything else goes to ``hook``."""
+
+    def unraisable(report) -> None:
+        if isinstance(report.exc_value, KeyboardInterrupt) and _SEEN:
+            return
+        hook(report)
+
+    return unraisable
+
+
 def check_interrupted() -> None:
     """Raise KeyboardInterrupt if Ctrl-C or SIGTERM came during this command.
 
@@ -129,12 +143,15 @@ def check_interrupted() -> None:
 @contextmanager
 def command_process() -> Iterator[None]:
     """Inside: stdout survives its reader leaving; SIGINT and SIGTERM are recorded and raise
-    KeyboardInterrupt (main thread only), and one swallowed on the way is raised at the end."""
+    KeyboardInterrupt (main thread only), and one swallowed on the way is raised at the end
+    (without the "Exception ignored" traceback Python prints for one it could not raise)."""
     saved_stdout = sys.stdout
     if not isinstance(sys.stdout, QuietOnClose):
         sys.stdout = QuietOnClose(sys.stdout)
     main = threading.current_thread() is threading.main_thread()
     saved = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
+    saved_hook = sys.unraisablehook
+    sys.unraisablehook = _quiet_interrupts(saved_hook)
     _SEEN.clear()
     try:
         yield
@@ -145,6 +162,7 @@ def command_process() -> Iterator[None]:
         except OSError:
             pass
         sys.stdout = saved_stdout
+        sys.unraisablehook = saved_hook
         for s, handler in saved.items():
             signal.signal(s, handler if handler is not None else signal.SIG_DFL)
         _SEEN.clear()
