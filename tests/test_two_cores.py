@@ -86,6 +86,9 @@ def test_a_cold_integrator_compiles_its_evaluation_in_a_child_and_flies_the_same
         assert count == 1 and planned, (name, count, planned)
     for name in ("tally_lane", "check_and_log", "noise_at", "step_filters", "rhs_lanes"):
         assert traced.count(name) == 1, (name, traced)
+    # the child's evaluation calls the plant with the plan's types: it found this process's (or
+    # compiled the same signature), so the cache holds one plant (the plan's, checked above)
+    assert len(list((tmp_path / "numba").rglob("pole.rhs_lanes-*.nbc"))) == 1
     # the integrator without logs: the evaluation is the same one, so nothing to fork
     assert out["splits"][1] == ["integrate", False, False]
     assert "evaluate" not in untraced and untraced.count("check_and_log") == 1
