@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 import types
 
@@ -175,7 +176,8 @@ def test_an_interrupt_while_compiling_here_kills_the_child():
 
 @pytest.mark.skipif(sys.platform != "linux", reason="the split forks: Linux only")
 def test_an_interrupt_right_after_the_fork_kills_the_child(monkeypatch):
-    """SIGTERM (a KeyboardInterrupt in the CLI) landing between the fork and the wait: the child
+    """SIGTERM (a KeyboardInterrupt in the CLI) landing between the fork and the wait, in a process
+    with another thread (as a sweep worker's watchdog; the signal may reach that thread): the child
     is still killed and reaped, not left compiling on its own."""
     listener = two_cores.TwoCoreCompile()
     listener.watch(_double, plan=lambda args: ([(_Job(lambda: time.sleep(60)), args)], ()))
@@ -183,28 +185,41 @@ def test_an_interrupt_right_after_the_fork_kills_the_child(monkeypatch):
 
     def fork_then_signal():
         pid = real_fork()
-        if pid:
-            os.kill(os.getpid(), signal.SIGTERM)  # the handler runs at once unless the signal is held back
+        if pid:  # the signal reaches the other thread; Python runs its handler here, unless the split holds it
+            signal.pthread_kill(other.ident, signal.SIGTERM)
+            time.sleep(0.2)
         return pid
 
     def interrupt(signum, frame):
         raise KeyboardInterrupt
 
+    stop = threading.Event()
+    def wait():
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})  # (whatever a test before left blocked)
+        stop.wait()
+
+    other = threading.Thread(target=wait, daemon=True)
+    other.start()
     before = set(_children())
     saved = signal.signal(signal.SIGTERM, interrupt)
+    left, raised = set(), False
     try:
         monkeypatch.setattr(os, "fork", fork_then_signal)
-        with pytest.raises(KeyboardInterrupt):
+        try:
             listener.on_start(_event(_double))
+        except KeyboardInterrupt:
+            raised = True
         monkeypatch.undo()
         left = set(_children()) - before
+        handler = signal.getsignal(signal.SIGTERM)
     finally:
         signal.signal(signal.SIGTERM, saved)
-    for pid in left:  # (only when the test fails: no sleeper left behind)
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
-    assert left == set()
-    assert signal.pthread_sigmask(signal.SIG_BLOCK, ()) == set()  # nothing left blocked
+        stop.set()
+        for pid in left:  # (only when the test fails: no sleeper left behind)
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+    assert raised and left == set()
+    assert handler is interrupt  # the handler as it was
 
 
 # A process whose split's child sleeps (its pid in a file) while this process is killed by SIGKILL.

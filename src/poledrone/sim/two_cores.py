@@ -11,11 +11,14 @@ child, and lets numba go on, which now finds every callee compiled or cached.  T
 is the same either way (numba's cache holds what the child compiled), so the results are too.
 
 Where the plan's types miss what the function really calls, numba compiles the callee again
-here: slower, never wrong.  A child that fails or is killed costs only its work: numba then
+here: slower, not wrong, except for a callee both processes reach (the plant, which the child's
+evaluation calls): the two would then save different signatures into its cache index at the same
+moment, which numba does not lock (``tests/test_two_cores.py`` checks the plan's plant is the one
+the evaluation calls).  A child that fails or is killed costs only its work: numba then
 compiles that callee here.  The child says nothing (its stdout and stderr are /dev/null), takes
 the default action on SIGINT and SIGTERM, and is killed if this process is interrupted while it
-waits (both signals are held back from just before the fork until that is sure) or dies; it never
-returns into the caller's code (``os._exit``).
+waits (both signals are held from just before the fork until the child's pid is kept, then raised
+again) or dies; it never returns into the caller's code (``os._exit``).
 
 Only on Linux (``os.fork`` elsewhere is either missing or unsafe with system frameworks), and
 only once per watched signature in a process.  The listener must be registered before
@@ -29,15 +32,17 @@ import ctypes
 import os
 import signal
 import sys
+import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 from numba.core import event
 
 Job = tuple  # (numba dispatcher, tuple of numba argument types)
 Plan = Callable[[tuple], tuple[Sequence[Job], Sequence[Job]]]  # argument types -> (ahead, here)
-INTERRUPTS = {signal.SIGINT, signal.SIGTERM}
+INTERRUPTS = (signal.SIGINT, signal.SIGTERM)
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
@@ -91,18 +96,15 @@ class TwoCoreCompile(event.Listener):
             return
         ahead = [(d, sig) for d, sig in ahead if tuple(sig) not in d.overloads]
         fork = bool(ahead) and sys.platform == "linux"
-        # SIGINT and SIGTERM wait from before the fork until the try below is entered: an interrupt in
-        # between would leave the child neither awaited nor killed (and would unwind the child's copy
-        # of this stack into the caller's code)
-        mask = signal.pthread_sigmask(signal.SIG_BLOCK, INTERRUPTS) if fork else None
         pid = 0
         t0 = t1 = time.perf_counter()
         child_ok = False
         try:
             if fork:
-                pid = _fork_compiler(ahead, mask=mask)
-                signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # an interrupt that came meanwhile raises here
-                mask = None
+                # an interrupt between the fork and the assignment would leave the child neither
+                # awaited nor killed (and, in the child, unwind its copy of this stack into the caller)
+                with _interrupts_held() as came:
+                    pid = _fork_compiler(ahead, came=came)
             forked = bool(pid)
             for d, sig in here:
                 try:
@@ -116,8 +118,6 @@ class TwoCoreCompile(event.Listener):
         finally:
             if pid:  # interrupted: the child's work is not awaited
                 _kill(pid)
-            if mask is not None:
-                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         self.last = Split(function=getattr(dispatcher, "__name__", "?"), forked=forked, child_ok=child_ok,
                           here_s=t1 - t0, waited_s=time.perf_counter() - t1)
 
@@ -125,12 +125,13 @@ class TwoCoreCompile(event.Listener):
         pass
 
 
-def _fork_compiler(jobs: Sequence[Job], *, mask) -> int:
+def _fork_compiler(jobs: Sequence[Job], *, came: list[int]) -> int:
     """Fork a child compiling ``jobs`` into numba's cache; its pid (0 if the fork failed).
 
-    Called with SIGINT and SIGTERM blocked; the child unblocks them (``mask``: the signal mask to
-    restore) once they take their default action, and is killed when this process dies, however
-    it dies (Linux ``PR_SET_PDEATHSIG``: no orphan compiling on, holding this process's files).
+    Called with SIGINT and SIGTERM held (:func:`_interrupts_held`, ``came`` the ones that came):
+    the child gives them their default action, ends if one came before, and is killed when this
+    process dies, however it dies (Linux ``PR_SET_PDEATHSIG``: no orphan compiling on, holding
+    this process's files).
     """
     parent = os.getpid()
     try:
@@ -141,16 +142,16 @@ def _fork_compiler(jobs: Sequence[Job], *, mask) -> int:
         return pid
     code = 1
     try:
-        signal.signal(signal.SIGINT, signal.SIG_DFL)
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        for s in INTERRUPTS:
+            signal.signal(s, signal.SIG_DFL)
         _die_with(parent)
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-        null = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(null, 1)
-        os.dup2(null, 2)
-        for d, sig in jobs:
-            d.compile(tuple(sig))
-        code = 0
+        if not came:
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, 1)
+            os.dup2(null, 2)
+            for d, sig in jobs:
+                d.compile(tuple(sig))
+            code = 0
     finally:
         os._exit(code)
 
@@ -178,15 +179,36 @@ def _wait(pid: int) -> bool:
 
 
 def _kill(pid: int) -> None:
-    """Kill and reap the child, a second interrupt held back until it is reaped (no zombie)."""
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, INTERRUPTS)
+    """Kill and reap the child, a second interrupt held until it is reaped (no zombie)."""
+    with _interrupts_held():
+        try:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        except OSError:
+            pass
+
+
+@contextmanager
+def _interrupts_held() -> Iterator[list[int]]:
+    """Inside, SIGINT and SIGTERM are only recorded (the list given); on leaving, their handlers
+    are back and each one that came is raised again.
+
+    Python runs a signal's handler in the main thread, whichever thread the signal reached (so
+    blocking it in this thread would not do); in any other thread this does nothing: no handler
+    can interrupt it.
+    """
+    came: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield came
+        return
+    saved = {s: signal.signal(s, lambda signum, frame: came.append(signum)) for s in INTERRUPTS}
     try:
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
-    except OSError:
-        pass
+        yield came
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        for s, handler in saved.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        for s in dict.fromkeys(came):
+            signal.raise_signal(s)
 
 
 _installed: TwoCoreCompile | None = None
