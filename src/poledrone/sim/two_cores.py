@@ -11,10 +11,14 @@ child, and lets numba go on, which now finds every callee compiled or cached.  T
 is the same either way (numba's cache holds what the child compiled), so the results are too.
 
 Where the plan's types miss what the function really calls, numba compiles the callee again
-here: slower, never wrong.  A child that fails or is killed costs only its work: numba then
+here: slower, not wrong, except for a callee both processes reach (the plant, which the child's
+evaluation calls): the two would then save different signatures into its cache index at the same
+moment, which numba does not lock (``tests/test_two_cores.py`` checks the plan's plant is the one
+the evaluation calls).  A child that fails or is killed costs only its work: numba then
 compiles that callee here.  The child says nothing (its stdout and stderr are /dev/null), takes
 the default action on SIGINT and SIGTERM, and is killed if this process is interrupted while it
-waits; it never returns into the caller's code (``os._exit``).
+waits (both signals are held from just before the fork until the child's pid is kept, then raised
+again) or dies; it never returns into the caller's code (``os._exit``).
 
 Only on Linux (``os.fork`` elsewhere is either missing or unsafe with system frameworks), and
 only once per watched signature in a process.  The listener must be registered before
@@ -24,17 +28,22 @@ interrupt raised here leaves no listener half way through a compilation.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import sys
+import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 from numba.core import event
 
 Job = tuple  # (numba dispatcher, tuple of numba argument types)
 Plan = Callable[[tuple], tuple[Sequence[Job], Sequence[Job]]]  # argument types -> (ahead, here)
+INTERRUPTS = (signal.SIGINT, signal.SIGTERM)
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 @dataclass(frozen=True)
@@ -86,11 +95,17 @@ class TwoCoreCompile(event.Listener):
         except Exception:  # a plan that cannot read these types: numba compiles as it would
             return
         ahead = [(d, sig) for d, sig in ahead if tuple(sig) not in d.overloads]
-        pid = _fork_compiler(ahead) if ahead and sys.platform == "linux" else 0
-        forked = bool(pid)
+        fork = bool(ahead) and sys.platform == "linux"
+        pid = 0
         t0 = t1 = time.perf_counter()
         child_ok = False
         try:
+            if fork:
+                # an interrupt between the fork and the assignment would leave the child neither
+                # awaited nor killed (and, in the child, unwind its copy of this stack into the caller)
+                with _interrupts_held() as came:
+                    pid = _fork_compiler(ahead, came=came)
+            forked = bool(pid)
             for d, sig in here:
                 try:
                     d.compile(tuple(sig))
@@ -110,8 +125,15 @@ class TwoCoreCompile(event.Listener):
         pass
 
 
-def _fork_compiler(jobs: Sequence[Job]) -> int:
-    """Fork a child compiling ``jobs`` into numba's cache; its pid (0 if the fork failed)."""
+def _fork_compiler(jobs: Sequence[Job], *, came: list[int]) -> int:
+    """Fork a child compiling ``jobs`` into numba's cache; its pid (0 if the fork failed).
+
+    Called with SIGINT and SIGTERM held (:func:`_interrupts_held`, ``came`` the ones that came):
+    the child gives them their default action, ends if one came before, and is killed when this
+    process dies, however it dies (Linux ``PR_SET_PDEATHSIG``: no orphan compiling on, holding
+    this process's files).
+    """
+    parent = os.getpid()
     try:
         pid = os.fork()
     except OSError:
@@ -120,16 +142,28 @@ def _fork_compiler(jobs: Sequence[Job]) -> int:
         return pid
     code = 1
     try:
-        signal.signal(signal.SIGINT, signal.SIG_DFL)
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        null = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(null, 1)
-        os.dup2(null, 2)
-        for d, sig in jobs:
-            d.compile(tuple(sig))
-        code = 0
+        for s in INTERRUPTS:
+            signal.signal(s, signal.SIG_DFL)
+        _die_with(parent)
+        if not came:
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, 1)
+            os.dup2(null, 2)
+            for d, sig in jobs:
+                d.compile(tuple(sig))
+            code = 0
     finally:
         os._exit(code)
+
+
+def _die_with(parent: int) -> None:
+    """In the child: SIGKILL when process ``parent`` dies (or at once if it is gone already)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    except (OSError, AttributeError):  # no prctl: the child ends with its compilation
+        pass
+    if os.getppid() != parent:
+        os._exit(1)
 
 
 def _wait(pid: int) -> bool:
@@ -145,11 +179,36 @@ def _wait(pid: int) -> bool:
 
 
 def _kill(pid: int) -> None:
+    """Kill and reap the child, a second interrupt held until it is reaped (no zombie)."""
+    with _interrupts_held():
+        try:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        except OSError:
+            pass
+
+
+@contextmanager
+def _interrupts_held() -> Iterator[list[int]]:
+    """Inside, SIGINT and SIGTERM are only recorded (the list given); on leaving, their handlers
+    are back and each one that came is raised again.
+
+    Python runs a signal's handler in the main thread, whichever thread the signal reached (so
+    blocking it in this thread would not do); in any other thread this does nothing: no handler
+    can interrupt it.
+    """
+    came: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield came
+        return
+    saved = {s: signal.signal(s, lambda signum, frame: came.append(signum)) for s in INTERRUPTS}
     try:
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
-    except OSError:
-        pass
+        yield came
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        for s in dict.fromkeys(came):
+            signal.raise_signal(s)
 
 
 _installed: TwoCoreCompile | None = None
