@@ -74,8 +74,7 @@ class Batches:
     """A sweep's batches, built one at a time as they are iterated (``len`` is known up front).
 
     Points are grouped by their plan group (the structure :func:`_structure` labels) in order of
-    first appearance, and each group is cut into consecutive batches, in plan order, at ``cuts``
-    (per group: 0, the positions where a batch starts, the group's length).  A
+    first appearance, and each group is cut into batches of ``size`` points, in plan order.  A
     design that the points of two or more batches fly is computed when the first of those batches
     is built, sent with each of them, and dropped after the last one; a design whose points all
     fall in one batch is left to its worker, and so is one that fails here (its rows then say why).
@@ -84,9 +83,9 @@ class Batches:
     them, with the same result.
     """
 
-    def __init__(self, points, groups: list[list[int]], cuts: list[list[int]], *, traces_dir: str, save_traces: str,
+    def __init__(self, points, groups: list[list[int]], sizes: list[int], *, traces_dir: str, save_traces: str,
                  margins: bool):
-        self.points, self.groups, self.cuts = points, groups, cuts
+        self.points, self.groups, self.sizes = points, groups, sizes
         self.traces_dir, self.save_traces, self.margins = traces_dir, save_traces, margins
         self.batches_of: dict[int, int] = {}  # design index -> batches whose points fly it
         for chunk in self._chunks():
@@ -94,12 +93,12 @@ class Batches:
                 self.batches_of[d] = self.batches_of.get(d, 0) + 1
 
     def _chunks(self):
-        for members, cuts in zip(self.groups, self.cuts):
-            for start, stop in zip(cuts, cuts[1:]):
-                yield members[start:stop]
+        for members, size in zip(self.groups, self.sizes):
+            for i in range(0, len(members), size):
+                yield members[i:i + size]
 
     def __len__(self) -> int:
-        return sum(len(cuts) - 1 for cuts in self.cuts)
+        return sum(math.ceil(len(members) / size) for members, size in zip(self.groups, self.sizes))
 
     def __iter__(self):
         points = self.points
@@ -133,8 +132,9 @@ def make_batches(points, *, workers: int, batch_size: int | None, traces_dir: Pa
     Parameters
     ----------
     points : a plan's :class:`~poledrone.sweep.points.PointSet` (ids, values, groups, designs, ``data(i)``)
-    workers : the workers the batches are sized for (:func:`even_cuts`), unless ``batch_size`` is
-        given: then batches of ``batch_size`` points, the last of a group what is left
+    workers : the workers the batches are sized for (about 4 batches per worker and group, at most
+        :data:`MAX_BATCH` points each, :data:`MAX_BATCH_UNTRACED` when no traces are kept), unless
+        ``batch_size`` is given
     skip : ids already done
     """
     groups: dict[int, list[int]] = {}
@@ -143,20 +143,5 @@ def make_batches(points, *, workers: int, batch_size: int | None, traces_dir: Pa
             groups.setdefault(group, []).append(k)
     members = list(groups.values())
     cap = MAX_BATCH_UNTRACED if save_traces == "none" else MAX_BATCH
-    cuts = [list(range(0, len(m), batch_size)) + [len(m)] if batch_size else even_cuts(len(m), workers=workers, cap=cap)
-            for m in members]
-    return Batches(points, members, cuts, traces_dir=str(traces_dir), save_traces=save_traces, margins=margins)
-
-
-def even_cuts(n: int, *, workers: int, cap: int) -> list[int]:
-    """Where a group of ``n`` points is cut into batches for ``workers`` workers: 0, each batch's
-    first point, ``n``.
-
-    About four batches per worker of at most ``cap`` points, their number rounded up to a
-    multiple of ``workers`` (at most ``n``), and their sizes equal to within one point: a last
-    round of batches that keeps every worker busy to the end.  (1000 points, 2 workers, cap 64:
-    16 batches of 62 or 63, where batches of 64 and one of 40 left a worker 24 points idle.)
-    """
-    size = max(1, min(cap, math.ceil(n / (4 * workers))))
-    count = min(n, math.ceil(math.ceil(n / size) / workers) * workers)
-    return [j * n // count for j in range(count)] + [n]
+    sizes = [batch_size or max(1, min(cap, math.ceil(len(m) / (4 * workers)))) for m in members]
+    return Batches(points, members, sizes, traces_dir=str(traces_dir), save_traces=save_traces, margins=margins)
