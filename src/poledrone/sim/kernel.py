@@ -235,13 +235,23 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, force, pushes, N: Nois
 
 
 def first_calls(args: tuple) -> tuple[tuple, tuple]:
-    """The compiled callees a compilation of :func:`integrate` for the numba argument types ``args``
-    (its parameters' order) compiles, with the types integrate calls them with, split for two cores
-    (:mod:`poledrone.sim.two_cores`): (ahead, here), each of (dispatcher, argument types).
+    """The compiled callees a compilation of :func:`integrate` compiles, with the types integrate
+    calls them with, split for two cores (:mod:`poledrone.sim.two_cores`).
 
-    ahead: the evaluation, about half of the whole compilation; here: the tally, the checks, the
-    noise, the filters' sample step and the impulses.  The types mirror integrate's calls above;
-    ``tests/test_two_cores.py`` checks that a cold compilation then compiles none of them again.
+    Parameters
+    ----------
+    args : the numba types of integrate's arguments, in its parameters' order (what numba's
+        compile event reports)
+
+    Returns
+    -------
+    (ahead, here) : each a tuple of (numba dispatcher, tuple of numba argument types). ahead: the
+        evaluation, about half of the whole compilation (a forked child compiles it); here: the
+        plant (first: the child's evaluation reaches it about when it is done), the tally, the
+        checks, the noise, the filters' sample step and, with pushes, the impulses.
+
+    The types mirror integrate's calls above; ``tests/test_two_cores.py`` checks that a cold
+    compilation then compiles none of them again, in either process.
     """
     X, ref, dt, P, C, A, force, pushes, N, L, sz, w, T, states, signals, status, n_valid, outside, slope = args
     i64 = types.int64
