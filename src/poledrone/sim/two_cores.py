@@ -35,12 +35,13 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
+from typing import Any
 from contextlib import contextmanager
 from dataclasses import dataclass
 
 from numba.core import event
 
-Job = tuple  # (numba dispatcher, tuple of numba argument types)
+Job = tuple[Any, tuple]  # (numba dispatcher, tuple of numba argument types)
 Plan = Callable[[tuple], tuple[Sequence[Job], Sequence[Job]]]  # argument types -> (ahead, here)
 INTERRUPTS = (signal.SIGINT, signal.SIGTERM)
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -98,7 +99,7 @@ class TwoCoreCompile(event.Listener):
         fork = bool(ahead) and sys.platform == "linux"
         pid = 0
         t0 = t1 = time.perf_counter()
-        child_ok = False
+        forked = child_ok = False
         try:
             if fork:
                 # an interrupt between the fork and the assignment would leave the child neither
