@@ -3,6 +3,8 @@ free-fall energy, the massless limit equal to the thesis's 3D model bit for bit,
 
 from __future__ import annotations
 
+import types
+
 import numba
 import numpy as np
 import pytest
@@ -14,6 +16,7 @@ from _thesis_rhs import rhs as frozen_rhs
 from poledrone.model.plant import PlantParams, dynamics, plant_vector
 from poledrone.sim.blocks import plant_rhs
 from poledrone.sim.kernel import _impulse_jump
+from poledrone.sim.trig import cos_sin
 
 
 # the kernel's own compiled model and impulse jump (compiling the model's functions here again, with
@@ -29,6 +32,16 @@ def rhs_coupled_nb(x, u, p, fe, out):
 
 
 IMPLS = {"python": rp.rhs_coupled, "numba": rhs_coupled_nb}
+
+
+def kernel_trig(func):
+    """``func`` with its ``np.cos`` and ``np.sin`` the compiled kernel's (poledrone.sim.trig): a
+    module standing in for numpy, the rest of numpy passed through."""
+    shim = types.ModuleType("numpy_with_kernel_trig")
+    shim.__dict__.update({k: getattr(np, k) for k in dir(np) if not k.startswith("__")})
+    shim.cos = numba.njit(lambda v: cos_sin(v)[0])
+    shim.sin = numba.njit(lambda v: cos_sin(v)[1])
+    return types.FunctionType(func.__code__, {**func.__globals__, "np": shim}, func.__name__)
 
 M, JXYZ, L, G = 0.5, (3.2e-3, 3.2e-3, 5.5e-3), 1.0, 9.81
 E3 = np.array([0.0, 0.0, 1.0])
@@ -93,7 +106,7 @@ def test_massless_is_bitwise_rhs(impl):
     p6 = np.array([M, *JXYZ, L, G])
     p9 = np.concatenate([p6, [0.0, L, 0.0]])
     refs = [("frozen", frozen_rhs)]
-    ref_impls = {name: (numba.njit(error_model="numpy")(r) if impl == "numba" else r) for name, r in refs}
+    ref_impls = {name: (numba.njit(error_model="numpy")(kernel_trig(r)) if impl == "numba" else r) for name, r in refs}
     for _ in range(50):
         x, u = random_state(rng), random_input(rng)
         got = f(x, u, p9, np.zeros(3), IMPLS[impl])
@@ -492,7 +505,8 @@ def test_plant_with_zero_pole_mass_is_the_thesis_model_bit_for_bit():
 
 def test_lanes_are_independent_and_equal_one_lane_each_bit_for_bit():
     """A batch mixing massless and massive poles: every lane of the compiled lane code equals the
-    Python one-lane evaluation of its column exactly; lanes outside b0..b1 are not touched."""
+    compiled one-lane evaluation of its column exactly, and the Python one to rounding (numpy's
+    sines and cosines against the kernel's, within 1 ulp); lanes outside b0..b1 are not touched."""
     rng = np.random.default_rng(7)
     nb = 9
     params = [rp.coupled_params(M * (1 + 0.1 * b), JXYZ, L, G, (0.0, 0.05, 0.7)[b % 3],
@@ -505,7 +519,8 @@ def test_lanes_are_independent_and_equal_one_lane_each_bit_for_bit():
     rhs_lanes_nb(X, Uin, P, F, out, np.empty((rp.N_TRIG, nb)), np.uint64(1), np.uint64(nb - 1))
     assert np.isnan(out[:, 0]).all() and np.isnan(out[:, -1]).all()
     for b in range(1, nb - 1):
-        assert_array_equal(out[:, b], f(X[:, b], Uin[:, b], P[:, b], F[:, b], rp.rhs_coupled), err_msg=f"lane {b}")
+        assert_array_equal(out[:, b], f(X[:, b], Uin[:, b], P[:, b], F[:, b], rhs_coupled_nb), err_msg=f"lane {b}")
+        assert_allclose(out[:, b], f(X[:, b], Uin[:, b], P[:, b], F[:, b], rp.rhs_coupled), rtol=1e-14, atol=1e-14)
 
 
 @pytest.mark.parametrize("kind", ["point_mass", "uniform_rod"])

@@ -36,7 +36,7 @@ BATCHES = {  # name -> (configs of the lanes, the statuses they end with)
          for extra in ([], *LANES.values())], ["completed", "completed", "out_of_bounds", "completed"]),
     "diverged beside dropped": ([load_config(CONFIGS / "reality" / "circle_delay_10ms.yaml",
                                              overrides=["simulation.duration=0.6", *extra])
-                                 for extra in ([], ["simulation.pole_limit_deg=1"], ["plant.mass=0.45"])],
+                                 for extra in ([], ["simulation.pole_limit_deg=0.2"], ["plant.mass=0.55"])],
                                 ["diverged", "pole_dropped", "diverged"]),
     "set-point, observer, noise, pushes": (
         [load_config(CONFIGS / "observer_slow_noisy.yaml",

@@ -87,11 +87,30 @@ def rhs_coupled(x, u, p, f_ext, out):
     rhs_lanes(x[:, None], u[:, None], p[:, None], f_ext[:, None], out[:, None], trig, 0, 1)
 
 
+def trig_lanes(x, trig, b0, b1):
+    """Write cos and sin of roll, pitch, yaw of lanes b0..b1-1 into ``trig``: numpy's, any dtype.
+
+    In numba-compiled code this function is replaced by :mod:`poledrone.sim.trig`'s vectorized
+    one (within 1 ulp of these, real states only); plain Python, complex states included, runs
+    this one.
+
+    Parameters
+    ----------
+    x : (>= 9, nb) array — states, rows 6, 7, 8 the angles roll, pitch, yaw, rad
+    trig : (N_TRIG, nb) array — receives cos, sin of roll, then of pitch, then of yaw
+    b0, b1 : lanes b0 <= b < b1
+    """
+    for b in range(b0, b1):
+        trig[0, b], trig[1, b] = np.cos(x[6, b]), np.sin(x[6, b])
+        trig[2, b], trig[3, b] = np.cos(x[7, b]), np.sin(x[7, b])
+        trig[4, b], trig[5, b] = np.cos(x[8, b]), np.sin(x[8, b])
+
+
 def rhs_lanes(x, u, p, f_ext, out, trig, b0, b1):
     """dx/dt of the drone + rigid pole for lanes (columns) b0..b1-1: plain code for numba.
 
     The lane is the last axis of every array (the layout of the compiled kernel's batches).  The
-    trigonometric functions come first, in a loop of their own.  The compiled loop over the lanes
+    trigonometric functions come first (:func:`trig_lanes`).  The compiled loop over the lanes
     is scalar (its divisions and the many arrays it reads leave the compiler no profitable
     vectorization: forcing it measured no faster).  A lane computes only its own branch of the
     pole's equations (``m_p == 0``: the massless one); its arithmetic is the same, operation for
@@ -107,10 +126,7 @@ def rhs_lanes(x, u, p, f_ext, out, trig, b0, b1):
     trig : (N_TRIG, nb) array, at least float64 — scratch: cos and sin of roll, pitch, yaw
     b0, b1 : lanes b0 <= b < b1 (a compiled caller passes unsigned integers)
     """
-    for b in range(b0, b1):
-        trig[0, b], trig[1, b] = np.cos(x[6, b]), np.sin(x[6, b])
-        trig[2, b], trig[3, b] = np.cos(x[7, b]), np.sin(x[7, b])
-        trig[4, b], trig[5, b] = np.cos(x[8, b]), np.sin(x[8, b])
+    trig_lanes(x, trig, b0, b1)
     for b in range(b0, b1):
         m, jx, jy, jz, length, g = p[0, b], p[1, b], p[2, b], p[3, b], p[4, b], p[5, b]
         m_p, l_c, i_p = p[6, b], p[7, b], p[8, b]

@@ -32,31 +32,20 @@ import numba
 import numpy as np
 
 from ..model.pole import N_PARAMS, N_TRIG, rhs_lanes
-from . import opt_level, two_cores
+from . import trig  # noqa: F401 -- registers the compiled trig_lanes that plant_rhs calls
+from .jit import BLOCK, LEAF, OPT_LEVEL, TWO_CORES, U  # noqa: F401 -- OPT_LEVEL: read by the tests
 from .layout import (
     ACT_IDEAL, N_FORCE, N_OBS, N_PLANT, N_ROTORS, N_U, OBS_INPUTS, P_A, R_CMD, R_DELAYED, R_F, R_F_CMD, R_HELD,
     R_NOISE, R_U, R_V, R_Y, REF_ROWS, SIG_CMD, SIG_DELAYED, SIG_DU, SIG_FORCE, SIG_ROTOR, SIG_ROTOR_CMD, SIG_U,
 )
 
-JIT = dict(cache=True, error_model="numpy")
-# A cold integrator compiles in two processes (:mod:`poledrone.sim.two_cores`); its listener is
-# registered before the level's, so the compilations it starts are outermost ones for the level.
-TWO_CORES = two_cores.install()
-OPT_LEVEL = opt_level.install()  # the kernels compile at LLVM -O2 (:mod:`poledrone.sim.opt_level`)
-# The blocks allocate nothing, so they are compiled without numba's reference counting of
-# arrays (``_nrt=False``): every array argument of a call would otherwise be counted on entry
-# and exit with atomic operations, which cost more than a block's arithmetic for a single run.
-BLOCK = dict(JIT, _nrt=False)
-LEAF = dict(BLOCK, inline="always")  # blocks inside an evaluation: inlined, compiled once as part of it
 # The linear map is the one block of an evaluation compiled as a function of its own (``BLOCK``):
 # numba's inlining re-types a callee inside its caller, and the map's loops made that the dearest
 # part of compiling the evaluation (0.2-0.7 s less compilation without it); it runs once per
 # evaluation, so its call costs nothing measurable (the same kernel time, the same bits).
-# Lane loops run over unsigned indices, ``range(U(b0), U(b1))``: a signed index may be negative
-# (numpy's wraparound), which keeps the compiler from vectorizing the loop; an unsigned one gives
-# contiguous SIMD loads and stores across the lanes.
-U = numba.uint64
-plant_rhs = numba.njit(**BLOCK)(rhs_lanes)    # the model's plain code over lanes (allocates nothing), compiled here
+# The model's plain code over lanes (allocates nothing), compiled here; its trig_lanes compiles to
+# the vectorized sines and cosines of poledrone.sim.trig.
+plant_rhs = numba.njit(**BLOCK)(rhs_lanes)
 
 FEW_LANES = 4  # below this many lanes the linear map runs lane by lane (see linear_map)
 

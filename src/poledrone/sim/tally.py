@@ -26,7 +26,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .blocks import BLOCK
+from .jit import BLOCK
+from .trig import cos_sin
 from ..config.reference import CircleReference, SetpointReference
 from ..config.schema import ExperimentConfig
 from ..model.names import IDX
@@ -242,8 +243,8 @@ def tally_row(acc, k, t, v, window_row, par, kind, estimates, rotors):
 def tally_rows(acc, t, V, window_row, par, kind, estimates, rotors):
     """Fold the rows V (n, N_V) of one lane at times t (n,) s into ``acc`` (N_ACC,) with
     :func:`tally_row`; the cosines V[:, V_COS:] are computed here, as the integrator's plant
-    computes them."""
+    computes them (:func:`~poledrone.sim.trig.cos_sin`)."""
     for k in range(V.shape[0]):
-        V[k, V_COS] = np.cos(V[k, V_X + P_ROLL])
-        V[k, V_COS + 1] = np.cos(V[k, V_X + P_PITCH])
+        V[k, V_COS] = cos_sin(V[k, V_X + P_ROLL])[0]
+        V[k, V_COS + 1] = cos_sin(V[k, V_X + P_PITCH])[0]
         tally_row(acc, k, t[k], V[k], window_row, par, kind, estimates, rotors)
