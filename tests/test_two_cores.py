@@ -73,7 +73,7 @@ def test_a_cold_integrator_compiles_its_evaluation_in_a_child_and_flies_the_same
     traced, untraced = out["compiled"]
     # the first compilation forked, and its child compiled the evaluation: this process loaded it
     assert out["splits"][0] == ["integrate", True, True]
-    assert "integrate" in traced and "evaluate" not in traced
+    assert "integrate" in traced and "evaluate" not in traced and "noise_at" not in traced
     # the child compiled it at the kernels' level, as this process compiled the rest
     seen = [json.loads(line) for line in levels.read_text().splitlines()]
     children = {pid for pid, _, name, _ in seen if name == "evaluate"}
@@ -85,7 +85,7 @@ def test_a_cold_integrator_compiles_its_evaluation_in_a_child_and_flies_the_same
     assert len(out["overloads"]) == 6
     for name, (count, planned) in out["overloads"].items():
         assert count == 1 and planned, (name, count, planned)
-    for name in ("tally_lane", "check_and_log", "noise_at", "step_filters", "rhs_lanes"):
+    for name in ("tally_lane", "check_and_log", "step_filters", "rhs_lanes"):
         assert traced.count(name) == 1, (name, traced)
     # the child's evaluation calls the plant with the plan's types: it found this process's (or
     # compiled the same signature), so the cache holds one plant (the plan's, checked above)

@@ -245,10 +245,11 @@ def first_calls(args: tuple) -> tuple[tuple, tuple]:
 
     Returns
     -------
-    (ahead, here) : each a tuple of (numba dispatcher, tuple of numba argument types). ahead: the
-        evaluation, about half of the whole compilation (a forked child compiles it); here: the
-        plant (first: the child's evaluation reaches it about when it is done), the tally, the
-        checks, the noise, the filters' sample step and, with pushes, the impulses.
+    (ahead, here) : each a tuple of (numba dispatcher, tuple of numba argument types). ahead (a
+        forked child compiles them): the noise, then the evaluation, about half of the whole
+        compilation; here: the plant (first: the child's evaluation reaches it 0.3-0.4 s after it
+        is done, on the benchmark machine), the tally, the checks, the filters' sample step and,
+        with pushes, the impulses.
 
     The types mirror integrate's calls above; ``tests/test_two_cores.py`` checks that a cold
     compilation then compiles none of them again, in either process.
@@ -266,15 +267,16 @@ def first_calls(args: tuple) -> tuple[tuple, tuple]:
     typing.refresh()
     R, trig, S, K = field(w, "R"), field(w, "trig"), field(w, "S"), field(w, "K")
     nc, no = field(sz, "n_ctrl"), field(sz, "n_obs")
-    ahead = ((evaluate, (S, ref, i64, force, i64, i64, types.boolean, P, C, A, sz, R, trig, field(w, "buf"), K,
-                         i64, i64)),)
-    # the plant first: the child's evaluation reaches it about when it is done, and loads it from the cache
+    # the noise before the evaluation: it balances the two shares, and it puts the child's evaluation
+    # later at the plant, which this process compiles first for it (the child then loads it from the cache)
+    ahead = ((noise_at, (types.float64, N, R, i64, i64)),
+             (evaluate, (S, ref, i64, force, i64, i64, types.boolean, P, C, A, sz, R, trig, field(w, "buf"), K,
+                         i64, i64)))
     here = [(plant_rhs, (S, item(R, types.slice2_type), P, item(force, types.intp), K, trig, types.uint64,
                          types.uint64)),
             (tally_lane, (X, R, trig, field(C, "ustar"), ref, i64, force, i64, T, nc, no, field(sz, "actuator"),
                           i64, dt, i64)),
             (check_and_log, (X, i64, L, status, n_valid, outside, states)),
-            (noise_at, (types.float64, N, R, i64, i64)),
             (step_filters, (X, i64, nc, no, R, i64, i64))]
     if pushes != types.none:
         here.append((apply_pushes, (X, i64, pushes, P, i64, field(w, "impulse"))))

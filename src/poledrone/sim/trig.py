@@ -4,8 +4,9 @@ Why.  numba compiles ``np.cos`` and ``np.sin`` to calls of the C library's scala
 the pip builds of llvmlite carry no vector math library (SVML), so a loop of them over a batch's
 lanes stays one lane at a time.  The plant's three pairs took about 20 ns per lane and
 evaluation, half of the plant's time.  :func:`sincos` is arithmetic and selects only, which the
-loop vectorizer turns into 4-wide code: the three pairs take about 6 ns, the whole plant 26
-instead of 42 ns per lane, a 15-s Monte Carlo run 5.5 instead of 6.7 ms (benchmarks machine).
+loop vectorizer turns into 4-wide code: the three pairs take about 6 ns, the whole plant 29-31
+instead of 40-44 ns per lane (64 lanes, the benchmark machine).  Its price is about 0.5 s more
+compilation on a cold cache.
 
 How.  fdlibm's method, from FreeBSD's msun (``e_rem_pio2.c``, ``k_sin.c``, ``k_cos.c``; Sun
 Microsystems, 1993, and Bruce Evans), with its coefficients:
@@ -52,9 +53,10 @@ C1, C2, C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872
 C4, C5, C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
 
 
-@numba.njit(**LEAF)
+@numba.njit(**BLOCK)
 def sincos(x):
-    """cos and sin of a finite ``x`` with ``|x| <= REDUCE_MAX`` rad, without a call or a branch.
+    """cos and sin of a finite ``x`` with ``|x| <= REDUCE_MAX`` rad, without a call or a branch
+    (compiled once as a function of its own; LLVM inlines it into the lane loops, which vectorize).
 
     Parameters
     ----------
@@ -104,22 +106,12 @@ def cos_sin(x):
     return np.cos(x), np.sin(x)
 
 
-@numba.njit(**LEAF)
-def fix_large(x, trig, row, b0, b1):
-    """Where ``|x[b]|`` exceeds :data:`REDUCE_MAX` or is not finite, the C library's cos and sin
-    into ``trig[row, b]``, ``trig[row + 1, b]`` (a pass of compares; the calls are rare)."""
-    for b in range(b0, b1):
-        v = x[b]
-        if not abs(v) <= REDUCE_MAX:
-            trig[row, b], trig[row + 1, b] = np.cos(v), np.sin(v)
-
-
 @overload(pole.trig_lanes, jit_options=BLOCK)
 def _trig_lanes(x, trig, b0, b1):
-    """Compiled :func:`poledrone.model.pole.trig_lanes`: one vectorized loop per angle, then the
-    rare large or non-finite angles.  The loops are separate: one loop over all three angles
-    measured 28 against 6 ns per lane at LLVM -O2 (it vectorized poorly).  Other dtypes (the complex
-    step's complex states) take numpy's functions: the model's own loop."""
+    """Compiled :func:`poledrone.model.pole.trig_lanes`: one vectorized loop per angle, then a pass
+    for the rare large or non-finite angles.  The loops are separate: one loop over all three
+    angles measured 28 against 6 ns per lane at LLVM -O2 (it vectorized poorly).  Other dtypes (the
+    complex step's complex states) take numpy's functions: the model's own loop."""
     if not (x.dtype == numba.float64 and trig.dtype == numba.float64):
         return pole.trig_lanes
 
@@ -130,6 +122,9 @@ def _trig_lanes(x, trig, b0, b1):
             trig[2, b], trig[3, b] = sincos(x[7, b])
         for b in range(b0, b1):
             trig[4, b], trig[5, b] = sincos(x[8, b])
-        for r in range(3):
-            fix_large(x[6 + r], trig, 2 * r, b0, b1)
+        for r in range(3):  # the rare large or non-finite angles: the C library's functions
+            for b in range(b0, b1):
+                v = x[6 + r, b]
+                if not abs(v) <= REDUCE_MAX:
+                    trig[2 * r, b], trig[2 * r + 1, b] = np.cos(v), np.sin(v)
     return lanes
