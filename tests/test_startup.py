@@ -372,6 +372,17 @@ def test_run_imports_neither_python_control_nor_plotting(tmp_path):
     assert Path(tmp_path / "r.h5").is_file()
 
 
+@pytest.mark.parametrize("save", ["none", "failed"])
+def test_a_sweep_that_writes_no_trace_file_imports_no_h5py(tmp_path, save):
+    """The points complete, so neither setting writes a file: h5py's import (37 ms, once per worker)
+    is not paid."""
+    got = _tops(_imported("sweep", CONFIGS / "circle.yaml", "--set", "simulation.duration=0.3",
+                          "--grid", "plant.mass=0.5,0.52", "--workers", "1", "--save-traces", save,
+                          "--out", tmp_path / "sweep"))
+    assert "h5py" not in got and "numba" in got
+    assert not list((tmp_path / "sweep").rglob("*.h5"))
+
+
 def test_a_changed_kernel_source_empties_the_stale_cache(tmp_path):
     # numba unpickles an index before checking it is fresh: a vanished type would crash the load
     sim = tmp_path / "sim"

@@ -288,8 +288,8 @@ def _simulate_group(members: list, batch: Batch, rows: dict[str, Row]) -> None:
 
 
 def _measure(task: Task, run, result, batch: Batch) -> Row:
-    """The point's row: its metrics, and its trace file when ``save_traces`` asks for it."""
-    from ..results.runfile import write_run
+    """The point's row: its metrics, and its trace file when ``save_traces`` asks for it (h5py is
+    imported then: 37 ms in each worker that never writes one)."""
     from ..results.metrics import compute_metrics
 
     try:
@@ -300,6 +300,8 @@ def _measure(task: Task, run, result, batch: Batch) -> Row:
     error = result.message if result.status != "completed" else None  # why the run stopped
     if batch.save_traces == "all" or (batch.save_traces == "failed" and result.status != "completed"):
         try:
+            from ..results.runfile import write_run
+
             write_run(Path(batch.traces_dir) / f"{task.id}.h5", config=run.config, design=run.design,
                       result=result, metrics=metrics, clean=False)  # the sweep cleaned the folder once
         except Exception as exc:  # the metrics stand; say why the file is missing
