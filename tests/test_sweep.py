@@ -727,6 +727,27 @@ def test_local_pool_gives_the_in_process_rows(tmp_path):
     assert outcome.ran == 6 and table(tmp_path / "two") == table(tmp_path / "one")
 
 
+@pytest.mark.skipif(sys.platform != "linux", reason="forked workers: Linux")
+def test_forked_workers_do_not_warm_up_again(tmp_path, monkeypatch):
+    """The parent warms the kernels before the fork; a forked worker starts with them."""
+    import poledrone.sweep.batch as batch
+
+    warmed = tmp_path / "warmed"
+    real = batch.warm
+
+    def recording(**kw):
+        with open(warmed, "a") as f:
+            f.write(f"{os.getpid()}\n")
+        real(**kw)
+
+    monkeypatch.setattr(batch, "warm", recording)
+    monkeypatch.setattr("poledrone.sweep.runners.warm", recording)
+    outcome = sweep(short(duration=0.2), tmp_path / "s", grid=["plant.mass=0.5,0.55,0.6,0.65"], workers=2,
+                    batch_size=1)
+    assert outcome.ran == 4
+    assert warmed.read_text().split() == [str(os.getpid())]
+
+
 def test_dask_cluster_sweep_resume_and_interrupt(tmp_path, monkeypatch):
     distributed = pytest.importorskip("distributed")
     monkeypatch.setattr("poledrone.sweep.runners.CONNECT_TIMEOUT_S", 1.0)

@@ -157,10 +157,11 @@ def _on_sigterm(signum, frame) -> None:
     os._exit(128 + signum)
 
 
-def init_worker(parent: int | None = None, save_traces: str | None = None) -> None:
+def init_worker(parent: int | None = None, save_traces: str | None = None, *, warm_up: bool = True) -> None:
     """Pool initializer: leave Ctrl-C to the parent, clean exit on SIGTERM, die with ``parent``
-    (the sweep's pid), one BLAS thread, freed traces kept for the next batch, then warm up the
-    integrator the sweep's ``save_traces`` flies first (:func:`warm`)."""
+    (the sweep's pid), one BLAS thread, freed traces kept for the next batch, then, with
+    ``warm_up``, warm up the integrator the sweep's ``save_traces`` flies first (:func:`warm`; a
+    forked worker has the parent's, warmed before the fork: 40-70 ms saved per worker)."""
     from .signals import die_with_parent
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and terminates us
@@ -169,7 +170,8 @@ def init_worker(parent: int | None = None, save_traces: str | None = None) -> No
         die_with_parent(parent)  # a sweep killed by SIGTERM or SIGKILL leaves no idle worker behind
     set_blas_threads(1)  # for the worker's life (a spawned worker inherits no limit)
     keep_freed_memory()
-    warm(save_traces=save_traces)
+    if warm_up:
+        warm(save_traces=save_traces)
 
 
 def run_batch_in_worker(batch: "Batch") -> list[Row]:

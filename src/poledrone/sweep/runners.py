@@ -20,6 +20,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from contextlib import ExitStack
+from functools import partial
 from typing import Callable, Iterable, Sized
 
 from .batch import Batch, init_worker, run_batch, run_batch_in_worker, warm
@@ -75,8 +76,10 @@ class LocalPool:
     def __enter__(self) -> "LocalPool":
         warm(save_traces=self.save_traces)  # inherited by forked workers (spawned ones load numba's disk cache)
         method = "fork" if sys.platform == "linux" else "spawn"
+        # a forked worker starts with the kernels warmed here; a spawned one loads them from numba's cache
         self.executor = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context(method),
-                                            initializer=init_worker, initargs=(os.getpid(), self.save_traces))
+                                            initializer=partial(init_worker, warm_up=method != "fork"),
+                                            initargs=(os.getpid(), self.save_traces))
         return self
 
     def __exit__(self, exc_type, *exc) -> None:
