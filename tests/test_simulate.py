@@ -279,13 +279,13 @@ def test_end_of_step_checks_judge_and_log_each_running_lane():
     states = np.full((nb, 10, n_tot), -7.0)
     start = status.copy(), n_valid.copy()
     outside = np.zeros(nb, np.int64)
-    running = kernel.check_and_log(X, step, lim, status, n_valid, outside, states)
+    running = kernel.check_and_log(X, step, lim, status, n_valid, outside, states, np.full((2, nb), np.nan))
     assert running == 1
     assert_array_equal(status, [RUNNING, DIVERGED, DIVERGED, POLE_DROPPED, OUT_OF_BOUNDS, OUT_OF_BOUNDS, COMPLETED])
     assert_array_equal(n_valid[1:], [step + 1, step + 1, step + 2, step + 2, step + 2, 2])
     assert_array_equal(outside, [0, 0, 0, 0, 1 << IDX["x"], 1 << IDX["z"], 0])
     unlogged = start[0].copy(), start[1].copy(), np.zeros(nb, np.int64)
-    assert kernel.check_and_log(X, step, lim, unlogged[0], unlogged[1], unlogged[2], None) == running
+    assert kernel.check_and_log(X, step, lim, unlogged[0], unlogged[1], unlogged[2], None, np.zeros((2, nb))) == running
     assert_array_equal(unlogged[0], status)
     assert_array_equal(unlogged[1], n_valid)
     assert_array_equal(unlogged[2], outside)

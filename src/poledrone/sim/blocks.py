@@ -70,12 +70,13 @@ linearizing what RK4 integrates), latency in RK4 evaluations, controller / obser
 state counts, actuator kind (layout.ACT_*)."""
 
 
-Work = namedtuple("Work", "R buf K Ksum S trig impulse")
+Work = namedtuple("Work", "R buf K Ksum S trig impulse checks")
 """The scratch of an integration, allocated by :func:`work` (in Python: the compiled code allocates
 nothing): R the signal registers (layout.R_*; v and z after R_V), buf (max(delay, 1), 4, nb) the
 latency buffer, K, Ksum, S (n_tot, nb) RK4's slope, weighted sum and stage state, trig (N_TRIG, nb) the
 plant's cosines and sines, impulse a tuple of one lane's scratch for an impulse: state (16,),
-parameters (9,), velocity jump (5,) and linear system (5, 6)."""
+parameters (9,), velocity jump (5,) and linear system (5, 6); checks (2, nb) the end-of-step tests
+(kernel.check_and_log)."""
 
 
 def work(*, sz: "Schedule", n_tot: int, nb: int) -> Work:
@@ -84,7 +85,7 @@ def work(*, sz: "Schedule", n_tot: int, nb: int) -> Work:
     nc, no = sz.n_ctrl, sz.n_obs
     return Work(R=z((R_V + (nc + N_PLANT + 2 * no) + (nc + N_U + no), nb)),
                 buf=z((max(sz.delay_stages, 1), N_U, nb)), K=z((n_tot, nb)), Ksum=z((n_tot, nb)), S=z((n_tot, nb)),
-                trig=z((N_TRIG, nb)), impulse=(z(N_PLANT), z(N_PARAMS), z(5), z((5, 6))))
+                trig=z((N_TRIG, nb)), impulse=(z(N_PLANT), z(N_PARAMS), z(5), z((5, 6))), checks=z((2, nb)))
 
 
 # --------------------------------------------------------------------------- sensors

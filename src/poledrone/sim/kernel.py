@@ -30,7 +30,7 @@ from numba.core import types
 from ..model.pole import TRIG_COS_PITCH, TRIG_COS_ROLL, impulse_jump
 from .blocks import (  # noqa: F401  (the named tuples are the kernel's argument types)
     BLOCK, TWO_CORES, Actuators, Controller, Limits, Noise, Schedule, Work, evaluate, log_signals, noise_at, plant_rhs,
-    step_filters,
+    step_filters, U,
 )
 from .layout import (
     ACT_IDEAL, COMPLETED, DIVERGED, IMPULSE_ROWS, N_FORCE, N_PLANT, N_ROTORS, N_U, OUT_OF_BOUNDS, P_A, P_B,
@@ -72,38 +72,49 @@ def apply_pushes(X, step, pushes, P, b, scratch):
 
 # --------------------------------------------------------------------------- integration
 @numba.njit(**BLOCK)
-def check_and_log(X, step, lim: Limits, status, n_valid, outside, states):
+def check_and_log(X, step, lim: Limits, status, n_valid, outside, states, checks):
     """After logged step ``step``: log row ``step + 1`` of every running lane (unless ``states`` is
     None), and stop those that diverged, dropped the pole or left their bounds (status, rows
     logged; ``outside`` the bit mask 2^i of the states i out of bounds); returns the number still
-    running.
+    running.  ``checks`` (2, nb) float scratch.
 
-    One pass over a lane's states logs and tests them (a sum of 0 * x is 0 when every state is
-    finite, NaN otherwise).  A lane that diverged here has logged ``step + 1`` rows, so the row
-    just written is past its end and never read.
+    The tests run for every lane at once, across the lanes (SIMD), before a lane's verdict: a sum
+    of 0 * x over a lane's states is 0 when every state is finite, NaN otherwise (row 0 of
+    ``checks``), and the sum of 2^i over the plant states i out of their bounds is the bit mask
+    (row 1, exact in floating point).  Lane by lane, the sum was a chain of dependent additions:
+    27.5 against 9 ns per lane and step.  A lane that diverged here has logged ``step + 1`` rows, so
+    the row just written is past its end and never read.
     """
+    nt, nb = X.shape
+    for b in range(U(0), U(nb)):
+        checks[0, b] = 0.0
+        checks[1, b] = 0.0
+    for i in range(nt):
+        for b in range(U(0), U(nb)):
+            checks[0, b] += 0.0 * X[i, b]
+    for i in range(N_PLANT):
+        bit = float(1 << i)
+        for b in range(U(0), U(nb)):
+            v = X[i, b]
+            checks[1, b] += bit if v < lim.lo[i, b] or v > lim.hi[i, b] else 0.0
     running = 0
-    for b in range(X.shape[1]):
+    for b in range(nb):
         if status[b] != RUNNING:
             continue
-        nonfinite = 0.0
-        for i in range(X.shape[0]):
-            v = X[i, b]
-            if states is not None:
-                states[b, step + 1, i] = v
-            nonfinite += 0.0 * v
-        if not nonfinite == 0.0:
+        if states is not None:
+            for i in range(nt):
+                states[b, step + 1, i] = X[i, b]
+        if not checks[0, b] == 0.0:
             status[b], n_valid[b] = DIVERGED, step + 1
             continue
         if X[P_A, b] * X[P_A, b] + X[P_B, b] * X[P_B, b] >= lim.pole_lim2[b]:
             status[b], n_valid[b] = POLE_DROPPED, step + 2
             continue
-        for i in range(N_PLANT):
-            if X[i, b] < lim.lo[i, b] or X[i, b] > lim.hi[i, b]:
-                status[b], n_valid[b] = OUT_OF_BOUNDS, step + 2
-                outside[b] |= np.int64(1) << i
-        if status[b] == RUNNING:
-            running += 1
+        if checks[1, b] != 0.0:
+            status[b], n_valid[b] = OUT_OF_BOUNDS, step + 2
+            outside[b] |= np.int64(checks[1, b])
+            continue
+        running += 1
     return running
 
 
@@ -168,7 +179,8 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, force, pushes, N: Nois
     nt, nb = X.shape
     nsub, nc, no = sz.nsub, sz.n_ctrl, sz.n_obs
     h = dt / nsub
-    R, buf, trig, impulse = w.R, w.buf, w.trig, w.impulse  # registers, latency buffer (a command per RK4 evaluation)
+    R, buf, trig, impulse, checks = w.R, w.buf, w.trig, w.impulse, w.checks  # registers, latency buffer (a command
+    # per RK4 evaluation), the plant's trig, an impulse's scratch, the end-of-step tests
     K, Ksum, S = w.K, w.Ksum, w.S  # the current slope, k1 + 2 k2 + 2 k3 + k4 (summed as they come), stage state
     src = R_DELAYED if sz.delay_stages else R_CMD
     rows = force.shape[0]
@@ -231,7 +243,7 @@ def integrate(X, ref, dt, P, C: Controller, A: Actuators, force, pushes, N: Nois
             for b in range(nb):
                 if status[b] == RUNNING:
                     apply_pushes(X, step + 1, pushes, P, b, impulse)
-        running = check_and_log(X, step, L, status, n_valid, outside, states)
+        running = check_and_log(X, step, L, status, n_valid, outside, states, checks)
 
 
 def first_calls(args: tuple) -> tuple[tuple, tuple]:
@@ -276,7 +288,7 @@ def first_calls(args: tuple) -> tuple[tuple, tuple]:
                          types.uint64)),
             (tally_lane, (X, R, trig, field(C, "ustar"), ref, i64, force, i64, T, nc, no, field(sz, "actuator"),
                           i64, dt, i64)),
-            (check_and_log, (X, i64, L, status, n_valid, outside, states)),
+            (check_and_log, (X, i64, L, status, n_valid, outside, states, field(w, "checks"))),
             (step_filters, (X, i64, nc, no, R, i64, i64))]
     if pushes != types.none:
         here.append((apply_pushes, (X, i64, pushes, P, i64, field(w, "impulse"))))
