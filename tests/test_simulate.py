@@ -264,13 +264,16 @@ def test_end_of_step_checks_judge_and_log_each_running_lane():
     from poledrone.sim import kernel
     from poledrone.sim.layout import COMPLETED, DIVERGED, OUT_OF_BOUNDS, P_A, P_B, POLE_DROPPED, RUNNING
 
-    n_tot, nb, step = 20, 7, 3
+    n_tot, nb, step = 20, 10, 3
     X = np.full((n_tot, nb), 0.01)
     X[17, 1] = np.nan         # a controller state
     X[19, 2] = -np.inf        # the last row
     X[P_A, 3], X[P_B, 3] = 0.6, 0.8   # a^2 + b^2 = 1 >= the limit
     X[IDX["x"], 4] = 2.0      # above its bound
     X[IDX["z"], 5] = -2.0     # below its bound
+    X[IDX["x"], 7], X[IDX["z"], 7] = 2.0, -2.0     # two states out: both bits
+    X[IDX["y"], 8], X[IDX["vz"], 8] = np.nan, 5.0  # not finite and out of bounds: diverged, no bits
+    X[P_A, 9], X[P_B, 9], X[IDX["x"], 9] = 0.6, 0.8, 2.0  # the pole and out of bounds: dropped, no bits
     lim = kernel.Limits(pole_lim2=np.full(nb, 0.9), lo=np.full((16, nb), -1.0), hi=np.full((16, nb), 1.0))
     status = np.full(nb, RUNNING, np.int64)
     status[6] = COMPLETED     # stopped before: neither judged nor logged
@@ -281,15 +284,16 @@ def test_end_of_step_checks_judge_and_log_each_running_lane():
     outside = np.zeros(nb, np.int64)
     running = kernel.check_and_log(X, step, lim, status, n_valid, outside, states, np.full((2, nb), np.nan))
     assert running == 1
-    assert_array_equal(status, [RUNNING, DIVERGED, DIVERGED, POLE_DROPPED, OUT_OF_BOUNDS, OUT_OF_BOUNDS, COMPLETED])
-    assert_array_equal(n_valid[1:], [step + 1, step + 1, step + 2, step + 2, step + 2, 2])
-    assert_array_equal(outside, [0, 0, 0, 0, 1 << IDX["x"], 1 << IDX["z"], 0])
+    assert_array_equal(status, [RUNNING, DIVERGED, DIVERGED, POLE_DROPPED, OUT_OF_BOUNDS, OUT_OF_BOUNDS, COMPLETED,
+                                OUT_OF_BOUNDS, DIVERGED, POLE_DROPPED])
+    assert_array_equal(n_valid[1:], [step + 1, step + 1, step + 2, step + 2, step + 2, 2, step + 2, step + 1, step + 2])
+    assert_array_equal(outside, [0, 0, 0, 0, 1 << IDX["x"], 1 << IDX["z"], 0, (1 << IDX["x"]) | (1 << IDX["z"]), 0, 0])
     unlogged = start[0].copy(), start[1].copy(), np.zeros(nb, np.int64)
     assert kernel.check_and_log(X, step, lim, unlogged[0], unlogged[1], unlogged[2], None, np.zeros((2, nb))) == running
     assert_array_equal(unlogged[0], status)
     assert_array_equal(unlogged[1], n_valid)
     assert_array_equal(unlogged[2], outside)
-    for b in (0, 3, 4, 5):  # running or stopped at this row: the row is logged
+    for b in (0, 3, 4, 5, 7, 9):  # running or stopped at this row: the row is logged
         assert_array_equal(states[b, step + 1], X[:, b])
     assert (states[6] == -7.0).all() and (states[:, step + 2:] == -7.0).all()
 

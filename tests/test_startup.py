@@ -162,14 +162,14 @@ class _OptRecorder(event.Listener):
 
 
 def _installed_level():
-    """The listener poledrone.sim.blocks registered on import (None only when NUMBA_OPT is set)."""
-    from poledrone.sim import blocks
+    """The listener poledrone.sim.jit registered on import (None only when NUMBA_OPT is set)."""
+    from poledrone.sim import jit
 
     if "NUMBA_OPT" in os.environ:
-        assert blocks.OPT_LEVEL is None
+        assert jit.OPT_LEVEL is None
         pytest.skip("NUMBA_OPT is set: the kernels keep the user's level")
-    assert blocks.OPT_LEVEL is not None and opt_level.install() is blocks.OPT_LEVEL  # one per process
-    return blocks.OPT_LEVEL
+    assert jit.OPT_LEVEL is not None and opt_level.install() is jit.OPT_LEVEL  # one per process
+    return jit.OPT_LEVEL
 
 
 @pytest.fixture
@@ -280,7 +280,7 @@ def test_numbas_max_level_is_left_alone(numba_level):
 CONFIG_FILE_PROBE = """
 import types, numba
 from numba.core import codegen
-import poledrone.sim.blocks  # installs the listener
+import poledrone.sim.jit  # installs the listener
 seen, real = [], codegen.CPUCodegen._pass_builder
 def spy(self, **kw):
     seen.append(int(kw.get("opt", numba.config.OPT)))

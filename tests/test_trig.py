@@ -1,8 +1,9 @@
 """The kernel's vectorized sines and cosines (poledrone.sim.trig) against the C library's (numpy's).
 
 Known answers: numpy's values (glibc's sin and cos, correctly rounded in practice) to within 1
-ulp; bit for bit where the module hands over to them (past REDUCE_MAX, inf, nan); exact values at
-signed zeros.  Then the compiled plant's use of them: its trig rows equal the scalar function lane
+ulp, also at the angles whose reduction cancels most (409102 and 204551 quarter turns: a sine or
+a cosine of 9e-17 and 4e-17); bit for bit where the module hands over to them (past REDUCE_MAX,
+inf, nan); exact values at signed zeros.  Then the compiled plant's use of them: its trig rows equal the scalar function lane
 by lane, complex states still take numpy's.
 """
 
@@ -45,6 +46,7 @@ SAMPLES = {
     "at and next to multiples of pi/2": np.concatenate(
         [QUARTERS, np.nextafter(QUARTERS, -np.inf), np.nextafter(QUARTERS, np.inf),
          np.arange(-2**19, 2**19, 101) * (np.pi / 2)]),
+    "hardest reductions": np.array([642615.9188844458, 321307.9594422229, -642615.9188844458]),
     "tiny": np.concatenate([10.0 ** -RNG.uniform(8, 300, 20_000), -(10.0 ** -RNG.uniform(8, 300, 20_000)),
                             [5e-324, -5e-324]]),
 }
@@ -97,7 +99,7 @@ def test_the_compiled_plants_trig_rows_are_the_scalar_function_lane_by_lane():
     REDUCE_MAX give each lane exactly what :func:`cos_sin` gives it alone (so a batched run equals
     the single run, and the tally's fold equals the integrator's)."""
     nb = 67  # not a multiple of the vector width: the remainder loop runs too
-    x = RNG.normal(0.0, 0.5, (16, nb))
+    x = np.random.default_rng(3).normal(0.0, 0.5, (16, nb))
     x[12:16] *= 0.1  # the pole above its joint
     x[8, 5], x[7, 9], x[6, 60], x[8, 66] = 2e6, np.inf, np.nan, -1e9  # lanes past the reduction
     _, trig = _plant(x)
@@ -110,7 +112,7 @@ def test_the_compiled_plants_trig_rows_are_the_scalar_function_lane_by_lane():
 
 def test_complex_states_take_numpys_functions():
     """The complex step differentiates through the compiled plant too: its trig is numpy's."""
-    x = RNG.normal(0.0, 0.5, (16, 8)).astype(complex)
+    x = np.random.default_rng(4).normal(0.0, 0.5, (16, 8)).astype(complex)
     x[12:16] *= 0.1
     x[6:9] += 1e-30j
     _, trig = _plant(x)

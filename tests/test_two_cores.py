@@ -28,7 +28,7 @@ import numpy as np
 from numba.core import event
 from poledrone.config.loader import config_from_dict
 from poledrone.control.design import design
-from poledrone.sim import blocks, kernel
+from poledrone.sim import jit, kernel
 from poledrone.sim.simulate import prepare, simulate_prepared
 
 compiled = []
@@ -48,7 +48,7 @@ out = {"sums": [], "splits": [], "compiled": [], "pid": os.getpid()}
 for traces in (True, False):  # the first compilation came with prepare's stability check
     result, = simulate_prepared([run], traces=traces)
     out["sums"].append(result.tally.sums.tolist())
-    split = blocks.TWO_CORES.last
+    split = jit.TWO_CORES.last
     out["splits"].append([split.function, split.forked, split.child_ok])
     out["compiled"].append(list(compiled))
     compiled.clear()

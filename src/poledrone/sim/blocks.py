@@ -33,7 +33,7 @@ import numpy as np
 
 from ..model.pole import N_PARAMS, N_TRIG, rhs_lanes
 from . import trig  # noqa: F401 -- registers the compiled trig_lanes that plant_rhs calls
-from .jit import BLOCK, LEAF, OPT_LEVEL, TWO_CORES, U  # noqa: F401 -- OPT_LEVEL: read by the tests
+from .jit import BLOCK, LEAF, U
 from .layout import (
     ACT_IDEAL, N_FORCE, N_OBS, N_PLANT, N_ROTORS, N_U, OBS_INPUTS, P_A, R_CMD, R_DELAYED, R_F, R_F_CMD, R_HELD,
     R_NOISE, R_U, R_V, R_Y, REF_ROWS, SIG_CMD, SIG_DELAYED, SIG_DU, SIG_FORCE, SIG_ROTOR, SIG_ROTOR_CMD, SIG_U,

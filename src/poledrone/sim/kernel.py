@@ -29,9 +29,9 @@ from numba.core import types
 
 from ..model.pole import TRIG_COS_PITCH, TRIG_COS_ROLL, impulse_jump
 from .blocks import (  # noqa: F401  (the named tuples are the kernel's argument types)
-    BLOCK, TWO_CORES, Actuators, Controller, Limits, Noise, Schedule, Work, evaluate, log_signals, noise_at, plant_rhs,
-    step_filters, U,
+    Actuators, Controller, Limits, Noise, Schedule, Work, evaluate, log_signals, noise_at, plant_rhs, step_filters,
 )
+from .jit import BLOCK, TWO_CORES, U
 from .layout import (
     ACT_IDEAL, COMPLETED, DIVERGED, IMPULSE_ROWS, N_FORCE, N_PLANT, N_ROTORS, N_U, OUT_OF_BOUNDS, P_A, P_B,
     POLE_DROPPED, PUSH_J, PUSH_STEP, PUSH_TO_POLE, R_CMD, R_DELAYED, R_F, R_F_CMD, R_NOISE, R_U, RUNNING, STAGES,

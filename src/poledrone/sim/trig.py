@@ -13,17 +13,20 @@ Microsystems, 1993, and Bruce Evans), with its coefficients:
 
 * reduce ``x = n pi/2 + (y + yt)``, ``|y| <= pi/4`` about, ``n`` the nearest integer to
   ``x 2/pi``: pi/2 is split into 33-bit parts so that ``n`` times a part is exact (Cody and
-  Waite); two rounds of it are good to about 118 bits for ``|n| < 2^20``;
+  Waite); fdlibm's first two rounds always (good to about 118 bits for ``|n| < 2^20``), never its
+  third (for cancellation past 49 bits): up to :data:`REDUCE_MAX` two rounds stay within 1 ulp of
+  the C library even at the doubles nearest to k pi/2, where that cancellation is largest;
 * sin and cos of ``y + yt`` by polynomials of degree 13 and 14 (minimax on ``|y| <= pi/4``,
   errors below 2^-58), the tail ``yt`` entering to first order;
 * ``n mod 4`` picks and signs them.
 
-Beyond :data:`REDUCE_MAX` rad (2^19 pi/2, where fdlibm leaves this reduction too), and for inf
-and nan, the C library's functions give the values, so those are numpy's bit for bit.
+Beyond :data:`REDUCE_MAX` rad (2^19 pi/2, the range checked; fdlibm itself reduces this way up to
+about 2^20 pi/2), and for inf and nan, the C library's functions give the values, so those are
+numpy's bit for bit.
 
 Accuracy.  Within 1 ulp of the C library's values (``tests/test_trig.py``: random angles up to
 :data:`REDUCE_MAX`, angles at and next to multiples of pi/2, tiny angles, signed zeros); they
-differ in the last bit for about 15 % of the angles.  The compiled kernel and the tally use these
+differ in the last bit for about 3 % of the angles.  The compiled kernel and the tally use these
 functions, plain Python uses numpy's (:func:`poledrone.model.pole.trig_lanes`): the two paths
 agree to rounding, not bit for bit.
 """
@@ -60,8 +63,8 @@ def sincos(x):
 
     Parameters
     ----------
-    x : float — angle, rad; outside that range the values are meaningless (:func:`cos_sin`
-        takes any angle)
+    x : float — angle, rad; outside that range (and for inf, nan) the values are meaningless, for a
+        caller to replace (:func:`cos_sin` takes any angle)
 
     Returns
     -------
@@ -87,13 +90,14 @@ def sincos(x):
     hz = 0.5 * z
     one_hz = 1.0 - hz
     c = one_hz + (((1.0 - one_hz) - hz) + (z * rc - y * yt))
-    # quadrant n mod 4: sin = s, c, -s, -c and cos = c, -s, -c, s
-    n = np.int64(fn) & 3
-    odd = (n & 1) == 1
+    # quadrant n mod 4 (in floating point: no integer conversion, undefined for nan): sin = s, c, -s,
+    # -c and cos = c, -s, -c, s
+    q = fn - 4.0 * math.floor(0.25 * fn)
+    odd = q == 1.0 or q == 3.0
     sin_abs = c if odd else s
     cos_abs = s if odd else c
-    sin_x = -sin_abs if (n & 2) == 2 else sin_abs
-    cos_x = -cos_abs if ((n + 1) & 2) == 2 else cos_abs
+    sin_x = -sin_abs if q >= 2.0 else sin_abs
+    cos_x = -cos_abs if q == 1.0 or q == 2.0 else cos_abs
     return cos_x, sin_x
 
 
