@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import warnings
 
 import h5py
@@ -11,6 +13,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from conftest import short
 from poledrone.results import runfile as pio
+from poledrone.results.atomic import make_temporary
 from poledrone.model.names import INPUT_NAMES, STATE_NAMES
 from poledrone.experiment import run_experiment
 from poledrone.config.loader import resolved_dict
@@ -113,3 +116,31 @@ def test_atomic_write_leaves_nothing_behind(tmp_path, monkeypatch, exc):
 def test_written_file_is_world_readable(tmp_path):
     path = run_experiment(short(duration=0.2), out=tmp_path / "r.h5").path
     assert path.stat().st_mode & 0o044 == 0o044 or path.stat().st_mode & 0o004 == 0
+
+
+@pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="signal masks: POSIX")
+def test_a_sigterm_just_after_the_temporary_is_made_leaves_nothing_behind(tmp_path, monkeypatch):
+    """A sweep worker's SIGTERM handler raises wherever the signal lands; one that lands right after
+    the temporary file is made waits until write_run can remove the file, then raises."""
+    o = run_experiment(short(duration=0.2), write=False)
+    made = []
+
+    def make_then_signal(path):
+        tmp = make_temporary(path)
+        made.append(tmp)
+        os.kill(os.getpid(), signal.SIGTERM)  # handled here unless write_run holds it
+        return tmp
+
+    def worker_handler(signum, frame):
+        raise SystemExit(128 + signum)
+
+    monkeypatch.setattr(pio, "make_temporary", make_then_signal)
+    saved = signal.signal(signal.SIGTERM, worker_handler)
+    mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
+    try:
+        with pytest.raises(SystemExit):
+            pio.write_run(tmp_path / "run.h5", config=o.config, design=o.design, result=o.result, metrics=o.metrics)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        signal.signal(signal.SIGTERM, saved)
+    assert len(made) == 1 and list(tmp_path.iterdir()) == []

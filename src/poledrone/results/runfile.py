@@ -199,16 +199,43 @@ def write_run(path: str | Path, *, config: ExperimentConfig, design: Design, res
     path.parent.mkdir(parents=True, exist_ok=True)
     if clean:
         remove_dead_temporaries(path.parent)
-    tmp = make_temporary(path)
+    tmp = None
     try:
+        # a pool worker's SIGTERM handler raises wherever the signal lands: between mkstemp and this
+        # try it left the file behind; a signal that comes while the temporary is made is handled
+        # once its name is known here
+        with _deferred():
+            tmp = make_temporary(path)
         with _signals_held():  # a signal that came is raised (KeyboardInterrupt) as the block ends
             with h5py.File(tmp, "w", track_order=True) as f:
                 _write(f, config=config, design=design, result=result, metrics=metrics)
         finish(tmp, path)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+@contextmanager
+def _deferred():
+    """Inside the block, SIGINT and SIGTERM only record that they came (where they have Python
+    handlers, in the main thread); as it ends, the handler of the first that came runs (a pool
+    worker's SIGTERM handler raises SystemExit, a command's SIGINT handler KeyboardInterrupt)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    saved = {s: h for s in (signal.SIGINT, signal.SIGTERM) if callable(h := signal.getsignal(s))}
+    for s in saved:
+        signal.signal(s, lambda signum, frame: came.append(signum))
+    try:
+        yield
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+    for signum in came[:1]:
+        saved[signum](signum, None)
 
 
 def read_traces(path: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray], dict]:
