@@ -23,7 +23,6 @@ import numpy as np
 
 from ..config.reference import CircleReference, SetpointReference
 from ..config.schema import ExperimentConfig
-from ..model.names import N_STATES
 
 if TYPE_CHECKING:  # only types here: reading metric tables need not import numba
     from ..sim.simulate import SimResult
@@ -132,18 +131,18 @@ def fold_traces(result: SimResult, *, config: ExperimentConfig) -> RunTally:
 
     n = result.time.size
     V = np.zeros((n, tl.N_V))
-    V[:, tl.V_X:tl.V_X + N_STATES] = result.states
+    V[:, tl.V_X:tl.V_EST] = result.states  # each block of the row ends where the next begins
     if result.estimates is not None:
-        V[:, tl.V_EST:tl.V_EST + len(OBSERVED)] = result.estimates
-    V[:, tl.V_U:tl.V_U + 4] = result.inputs
-    V[:, tl.V_DU:tl.V_DU + 4] = result.du
-    V[:, tl.V_REF:tl.V_REF + 3] = result.reference
+        V[:, tl.V_EST:tl.V_U] = result.estimates
+    V[:, tl.V_U:tl.V_DU] = result.inputs
+    V[:, tl.V_DU:tl.V_REF] = result.du
+    V[:, tl.V_REF:tl.V_ROTOR] = result.reference
     rotors = result.rotor_thrust is not None
     if rotors:
-        V[:, tl.V_ROTOR:tl.V_ROTOR + 4] = result.rotor_thrust
-        V[:, tl.V_ROTOR_CMD:tl.V_ROTOR_CMD + 4] = result.rotor_command
+        V[:, tl.V_ROTOR:tl.V_ROTOR_CMD] = result.rotor_thrust
+        V[:, tl.V_ROTOR_CMD:tl.V_FORCE] = result.rotor_command
     if result.disturbance_force is not None:
-        V[:, tl.V_FORCE:tl.V_FORCE + 3] = result.disturbance_force
+        V[:, tl.V_FORCE:tl.V_COS] = result.disturbance_force
     acc = tl.fresh(1)[0]
     tl.tally_rows(acc, np.ascontiguousarray(result.time, float), V, tl.window_row(config, result.time),
                   tl.lane_par(config, rotor_bounds=result.rotor_bounds), np.int64(tl.reference_kind(config)),

@@ -149,6 +149,20 @@ def _write(f: h5py.File, *, config: ExperimentConfig, design: Design, result: Si
 
 
 @contextmanager
+def _recording(handlers: dict):
+    """Inside the block the signals of ``handlers`` (signal -> its handler, put back as the block
+    ends) only record that they came, in order; yields that list.  Main thread only."""
+    came: list[int] = []
+    for s in handlers:
+        signal.signal(s, lambda signum, frame: came.append(signum))
+    try:
+        yield came
+    finally:
+        for s, handler in handlers.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+
+
+@contextmanager
 def _signals_held():
     """Hold SIGINT and SIGTERM inside the block; yields the list of the signals that came.
 
@@ -161,15 +175,9 @@ def _signals_held():
             or not callable(signal.getsignal(signal.SIGINT))):
         yield []
         return
-    came: list[int] = []
     saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    for s in saved:
-        signal.signal(s, lambda signum, frame: came.append(signum))
-    try:
+    with _recording(saved) as came:
         yield came
-    finally:
-        for s, handler in saved.items():
-            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
     for signum in came[:1]:
         handler = saved.get(signum)
         if callable(handler):
@@ -225,15 +233,9 @@ def _deferred():
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    came: list[int] = []
     saved = {s: h for s in (signal.SIGINT, signal.SIGTERM) if callable(h := signal.getsignal(s))}
-    for s in saved:
-        signal.signal(s, lambda signum, frame: came.append(signum))
-    try:
+    with _recording(saved) as came:
         yield
-    finally:
-        for s, handler in saved.items():
-            signal.signal(s, handler)
     for signum in came[:1]:
         saved[signum](signum, None)
 
